@@ -1,0 +1,119 @@
+"""Drive configuration: MCU timing, sensing, limits and tuning (frozen, validated)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from firmware_sim.errors import ConfigError
+
+CONTROLLER_NAMES: tuple[str, ...] = ("pi-paper", "pi", "ptsmc", "ptasmsc-v1", "ptasmsc-v2")
+"""Speed controllers the firmware implements, by their command-line names."""
+
+GAIN_SOURCES: tuple[str, ...] = ("equations", "paper-table")
+"""Where PTASMSC gains c1, c2, c4, c5 come from: eqs. 16/18, or Table 3's printed c1 = c4."""
+
+PRECISIONS: tuple[str, ...] = ("float32", "float64")
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCfg:
+    """Settings of the emulated drive that a scenario may override.
+
+    Parameters
+    ----------
+    tick_hz : int
+        Firmware tick (PWM / current-loop) rate (Hz).
+    speed_loop_divider : int
+        The speed loop runs every this many ticks.
+    current_limit_a : float
+        Limit on the q-axis current reference |i_q*| (A).
+    v_dc_v : float
+        DC-link voltage (V). The average-value inverter delivers |v| <= V_dc/√3.
+    speed_bandwidth_rad_s : float
+        Nominal speed-loop bandwidth (rad/s); the PI presets and the current loop derive from it.
+    current_bandwidth_rad_s : float
+        Current-loop bandwidth (rad/s); 0 means 10 × the speed-loop bandwidth, as in the paper.
+    adc_bits : int
+        Phase-current ADC resolution (bits); 0 means ideal sampling.
+    adc_full_scale_a : float
+        ADC range is ±this (A).
+    encoder_counts : int
+        Encoder counts per mechanical revolution; 0 means ideal angle and speed.
+    plant_substeps : int
+        RK4 steps of the plant per firmware tick.
+    precision : str
+        Firmware arithmetic, "float32" (as on the MCU FPU) or "float64" (for comparison).
+    gains : str
+        PTASMSC gain source, "equations" (default) or "paper-table".
+    overcurrent_trip_a : float
+        Phase-current magnitude that trips the drive (A).
+    overspeed_trip_rad_s : float
+        Speed magnitude that trips the drive (rad/s).
+    dc_link_max_v : float
+        DC-link over-voltage trip (V).
+    dc_link_min_v : float
+        DC-link under-voltage trip (V).
+    """
+
+    tick_hz: int = 10_000
+    speed_loop_divider: int = 1
+    current_limit_a: float = 35.0
+    v_dc_v: float = 400.0
+    speed_bandwidth_rad_s: float = 200.0
+    current_bandwidth_rad_s: float = 0.0
+    adc_bits: int = 12
+    adc_full_scale_a: float = 60.0
+    encoder_counts: int = 0
+    plant_substeps: int = 4
+    precision: str = "float32"
+    gains: str = "equations"
+    overcurrent_trip_a: float = 60.0
+    overspeed_trip_rad_s: float = 450.0
+    dc_link_max_v: float = 450.0
+    dc_link_min_v: float = 150.0
+
+    def __post_init__(self) -> None:
+        _require_int(self, "tick_hz", 1)
+        _require_int(self, "speed_loop_divider", 1)
+        _require_int(self, "adc_bits", 0)
+        _require_int(self, "encoder_counts", 0)
+        _require_int(self, "plant_substeps", 1)
+        for name in ("current_limit_a", "v_dc_v", "speed_bandwidth_rad_s", "adc_full_scale_a",
+                     "overcurrent_trip_a", "overspeed_trip_rad_s", "dc_link_max_v"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ConfigError(f"drive setting {name} must be a number > 0, got {value!r}")
+        if self.current_bandwidth_rad_s < 0:
+            raise ConfigError(
+                f"drive setting current_bandwidth_rad_s must be >= 0, got {self.current_bandwidth_rad_s!r}")
+        if self.adc_bits > 24:
+            raise ConfigError(f"drive setting adc_bits must be 0 (ideal) to 24, got {self.adc_bits}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"drive setting precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.gains not in GAIN_SOURCES:
+            raise ConfigError(f"drive setting gains must be one of {GAIN_SOURCES}, got {self.gains!r}")
+        if not 0 <= self.dc_link_min_v < self.v_dc_v < self.dc_link_max_v:
+            raise ConfigError(
+                "drive settings need dc_link_min_v < v_dc_v < dc_link_max_v, got "
+                f"{self.dc_link_min_v} < {self.v_dc_v} < {self.dc_link_max_v}")
+
+    @property
+    def T_s(self) -> float:
+        """Tick period (s)."""
+        return 1.0 / self.tick_hz
+
+    @property
+    def current_bandwidth(self) -> float:
+        """Effective current-loop bandwidth (rad/s)."""
+        return self.current_bandwidth_rad_s or 10.0 * self.speed_bandwidth_rad_s
+
+
+def drive_setting_names() -> tuple[str, ...]:
+    """Names a scenario's ``[drive]`` table may set."""
+    return tuple(f.name for f in fields(DriveCfg))
+
+
+def _require_int(cfg: DriveCfg, name: str, minimum: int) -> None:
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"drive setting {name} must be a whole number >= {minimum}, got {value!r}")
