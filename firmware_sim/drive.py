@@ -1,0 +1,254 @@
+"""The emulated drive: firmware records, plant records and the compiled tick, behind one object.
+
+``Drive`` owns its state (no globals). It knows nothing of CAN or scenarios: a CAN node or the
+offline simulator set references, loads and enable flags on it and call :meth:`Drive.run`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_sim.config import DriveCfg
+from firmware_sim.control.presets import PiPars, speed_controller
+from firmware_sim.control.smc import SmcPars
+from firmware_sim.errors import ConfigError, SimulationDiverged
+from firmware_sim.mcu.layout import (
+    CTRL_PI,
+    CTRL_SMC,
+    FAULT_PLANT_DIVERGED,
+    LOG_COLUMNS,
+    PLANT_PARAM_DTYPE,
+    PLANT_STATE_DTYPE,
+    firmware_param_dtype,
+    firmware_state_dtype,
+)
+from firmware_sim.mcu.tick import run_ticks
+from firmware_sim.plant.motor import MotorPars
+
+_EMPTY_1D = np.zeros(0)
+_EMPTY_NOISE = np.zeros((0, 2))
+_EMPTY_LOG = np.zeros((0, len(LOG_COLUMNS)))
+
+
+@dataclass(frozen=True, slots=True)
+class PlantShift:
+    """Factors on the true plant parameters (1.0 = nominal)."""
+
+    R_s: float = 1.0
+    L: float = 1.0
+    psi_f: float = 1.0
+    J: float = 1.0
+    B: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("R_s", "L", "psi_f", "J", "B"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ConfigError(f"plant shift factor {name} must be > 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseCfg:
+    """Gaussian measurement noise: speed (rad/s std) and each phase current (A std), seeded."""
+
+    speed_std: float = 0.0
+    current_std: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.speed_std < 0 or self.current_std < 0:
+            raise ConfigError(f"noise standard deviations must be >= 0, got {self.speed_std}, {self.current_std}")
+
+
+@dataclass
+class Drive:
+    """One emulated drive: MCU firmware in ``cfg.precision`` and a float64 plant.
+
+    Parameters
+    ----------
+    motor : MotorPars
+        The true plant.
+    cfg : DriveCfg
+        MCU timing, sensing, limits and tuning.
+    controller : str
+        Speed controller name (see ``firmware_sim.config.CONTROLLER_NAMES``).
+    motor_est : MotorPars | None
+        The firmware's motor model; None means it equals ``motor``.
+    """
+
+    motor: MotorPars = field(default_factory=MotorPars)
+    cfg: DriveCfg = field(default_factory=DriveCfg)
+    controller: str = "ptasmsc-v2"
+    motor_est: MotorPars | None = None
+
+    def __post_init__(self) -> None:
+        self.float_type = np.float32 if self.cfg.precision == "float32" else np.float64
+        self.fw_params = np.zeros(1, firmware_param_dtype(self.float_type))
+        self.fw_state = np.zeros(1, firmware_state_dtype(self.float_type))
+        self.plant_params = np.zeros(1, PLANT_PARAM_DTYPE)
+        self.plant_state = np.zeros(1, PLANT_STATE_DTYPE)
+        self._noise = NoiseCfg()
+        self._rng = np.random.default_rng(0)
+        self._configure_firmware()
+        self.set_controller(self.controller)
+        self.set_plant_shift(PlantShift())
+        pp = self.plant_params[0]
+        pp["v_dc"] = self.cfg.v_dc_v
+        pp["substeps"] = self.cfg.plant_substeps
+        pp["T_s"] = self.cfg.T_s
+        pp["cog_order_1"], pp["cog_order_2"] = 6.0, 12.0
+
+    # --- configuration -------------------------------------------------------------------------
+    def _configure_firmware(self) -> None:
+        est = self.motor_est or self.motor
+        cfg = self.cfg
+        fp = self.fw_params[0]
+        fp["T_s"] = cfg.T_s
+        fp["T_speed"] = cfg.T_s * cfg.speed_loop_divider
+        fp["speed_divider"] = cfg.speed_loop_divider
+        alpha_c = cfg.current_bandwidth
+        fp["kp_cur"] = alpha_c * est.L
+        fp["ki_cur"] = alpha_c * est.R_s
+        fp["L_hat"] = est.L
+        fp["psi_hat"] = est.psi_f
+        fp["i_max"] = cfg.current_limit_a
+        fp["gain_to_current"] = est.J / est.K_t
+        fp["B_over_J"] = est.B / est.J
+        fp["n_p"] = est.n_p
+        fp["adc_fs"] = cfg.adc_full_scale_a
+        fp["adc_lsb"] = 2.0 * cfg.adc_full_scale_a / 2**cfg.adc_bits if cfg.adc_bits else 0.0
+        fp["enc_counts"] = cfg.encoder_counts
+        fp["oc_trip"] = cfg.overcurrent_trip_a
+        fp["os_trip"] = cfg.overspeed_trip_rad_s
+        fp["vdc_max"] = cfg.dc_link_max_v
+        fp["vdc_min"] = cfg.dc_link_min_v
+        fp["delay_comp"] = 1.5
+
+    def set_controller(self, name: str, gains: str | None = None) -> PiPars | SmcPars:
+        """Select a speed controller by name (and optionally a PTASMSC gain source); resets its state."""
+        cfg = self.cfg if gains is None else _replace_cfg(self.cfg, gains=gains)
+        pars = speed_controller(name, self.motor_est or self.motor, cfg)
+        fp = self.fw_params[0]
+        if isinstance(pars, PiPars):
+            fp["ctrl_kind"] = CTRL_PI
+            fp["pi_kp"], fp["pi_ki"], fp["pi_anti_windup"] = pars.kp, pars.ki, int(pars.anti_windup)
+        else:
+            fp["ctrl_kind"] = CTRL_SMC
+            fp["c1"], fp["c2"], fp["c4"], fp["c5"] = pars.gain_values()
+            for name_ in ("eps", "k", "delta", "nu", "mu", "beta1", "beta2", "b"):
+                fp[name_] = getattr(pars, name_)
+            fp["dual_gain"] = int(pars.dual_gain)
+        self.controller = name
+        self.fw_state[0]["speed_int"] = 0.0
+        return pars
+
+    def set_plant_shift(self, shift: PlantShift) -> None:
+        """Set the true plant parameters to the nominal motor times the factors in ``shift``."""
+        pp = self.plant_params[0]
+        m = self.motor
+        pp["R_s"], pp["L"], pp["psi_f"] = m.R_s * shift.R_s, m.L * shift.L, m.psi_f * shift.psi_f
+        pp["J"], pp["B"], pp["n_p"] = m.J * shift.J, m.B * shift.B, m.n_p
+
+    def set_sine_load(self, amplitude_nm: float, freq_hz: float, t0_s: float) -> None:
+        """Add amplitude·sin(2π f (t − t0)) N·m to the load from t0 on (0 amplitude removes it)."""
+        pp = self.plant_params[0]
+        pp["sine_amp"], pp["sine_freq"], pp["sine_t0"] = amplitude_nm, freq_hz, t0_s
+
+    def set_cogging(self, harmonics: tuple[tuple[int, float], ...]) -> None:
+        """Cogging torque Σ A·sin(order·θ_e) (N·m); at most two (order, amplitude) pairs."""
+        if len(harmonics) > 2:
+            raise ConfigError(f"at most two cogging harmonics are modelled, got {len(harmonics)}")
+        pairs = [*harmonics, (6, 0.0), (12, 0.0)][:2]
+        pp = self.plant_params[0]
+        (pp["cog_order_1"], pp["cog_amp_1"]), (pp["cog_order_2"], pp["cog_amp_2"]) = pairs
+
+    def set_noise(self, noise: NoiseCfg) -> None:
+        """Set measurement noise; reseeds the drive's own random generator."""
+        self._noise = noise
+        self._rng = np.random.default_rng(noise.seed)
+
+    def set_dc_link(self, v_dc: float) -> None:
+        """True DC-link voltage (V) seen by the inverter and the firmware's measurement."""
+        self.plant_params[0]["v_dc"] = v_dc
+
+    def enable(self) -> None:
+        """Enable the PWM and the control loops (operation enabled)."""
+        self.fw_state[0]["enabled"] = 1
+
+    def disable(self) -> None:
+        """Switch the bridge off; control states reset on the next tick."""
+        self.fw_state[0]["enabled"] = 0
+
+    def clear_fault(self) -> None:
+        """Clear a latched fault (the drive stays disabled)."""
+        self.fw_state[0]["fault"] = 0
+        self.fw_state[0]["enabled"] = 0
+
+    # --- running ---------------------------------------------------------------------------------
+    def run(self, n: int, omega_ref: float | np.ndarray = 0.0, omega_ref_rate: float | np.ndarray = 0.0,
+            load_nm: float | np.ndarray = 0.0, log: bool = False) -> np.ndarray | None:
+        """Run n ticks. Inputs are per-tick arrays of length n or constants.
+
+        Returns the (n, len(LOG_COLUMNS)) float64 tick log when ``log`` is set, else None.
+        Raises SimulationDiverged if the plant state becomes NaN or infinite.
+        """
+        ref = _per_tick(omega_ref, n)
+        rate = _per_tick(omega_ref_rate, n)
+        load = _per_tick(load_nm, n)
+        noise = self._noise
+        if noise.speed_std > 0 or noise.current_std > 0:
+            noise_speed = self._rng.standard_normal(n) * noise.speed_std
+            noise_current = self._rng.standard_normal((n, 2)) * noise.current_std
+        else:
+            noise_speed, noise_current = _EMPTY_1D, _EMPTY_NOISE
+        out = np.empty((n, len(LOG_COLUMNS))) if log else _EMPTY_LOG
+        done = run_ticks(n, self.fw_params, self.fw_state, self.plant_params, self.plant_state, ref, rate, load,
+                         noise_speed, noise_current, out)
+        if done < n or self.fw_state[0]["fault"] == FAULT_PLANT_DIVERGED:
+            raise SimulationDiverged(
+                f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
+        return out if log else None
+
+    # --- read-outs -------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Drive time (s) = ticks × T_s."""
+        return float(self.fw_state[0]["ticks"]) * self.cfg.T_s
+
+    @property
+    def ticks(self) -> int:
+        return int(self.fw_state[0]["ticks"])
+
+    @property
+    def fault(self) -> int:
+        """Latched fault code (firmware_sim.mcu.layout.FAULT_*), 0 if none."""
+        return int(self.fw_state[0]["fault"])
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.fw_state[0]["enabled"])
+
+    def firmware_value(self, name: str) -> float:
+        """A firmware state field (measured speed, i_q*, voltages ...), as a Python float."""
+        return float(self.fw_state[0][name])
+
+    def plant_value(self, name: str) -> float:
+        """A plant state field (true speed, currents, torque ...), as a Python float."""
+        return float(self.plant_state[0][name])
+
+
+def _per_tick(value: float | np.ndarray, n: int) -> np.ndarray:
+    if np.isscalar(value):
+        return np.full(n, float(value))  # type: ignore[arg-type]
+    arr = np.ascontiguousarray(value, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ConfigError(f"per-tick input must have shape ({n},), got {arr.shape}")
+    return arr
+
+
+def _replace_cfg(cfg: DriveCfg, **changes: object) -> DriveCfg:
+    from dataclasses import replace
+
+    return replace(cfg, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,193 @@
+"""The MCU tick: sample, run FOC and the speed loop, update the PWM register, advance the plant.
+
+One call of :func:`run_ticks` runs n ticks in compiled code. Within tick k (time t_k):
+
+1. sample phase currents, angle and speed of the plant at t_k (ADC, encoder, noise);
+2. the firmware computes a new voltage command from them (Clarke, Park, speed loop every
+   ``speed_divider`` ticks, d/q current PI with decoupling and voltage-limit anti-windup, inverse
+   Park with the angle advanced by ``delay_comp``·T_s·ω_e);
+3. the plant integrates t_k → t_k + T_s with the voltage computed on tick k − 1: that is the
+   one-tick computational delay of a real MCU, whose PWM registers take effect next period;
+4. the PWM register takes the new command.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware_sim._jit import jit
+from firmware_sim.control.pi import pi_integrate_back_calculation, pi_output, speed_pi_step
+from firmware_sim.control.smc import smc_speed_step
+from firmware_sim.control.transforms import (
+    clarke,
+    inverse_clarke,
+    inverse_park,
+    limit_magnitude,
+    park,
+    wrap_angle,
+)
+from firmware_sim.mcu.layout import (
+    CTRL_PI,
+    FAULT_DC_LINK_OVER_VOLTAGE,
+    FAULT_DC_LINK_UNDER_VOLTAGE,
+    FAULT_NONE,
+    FAULT_OVER_CURRENT,
+    FAULT_OVER_SPEED,
+    FAULT_PLANT_DIVERGED,
+)
+from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
+from firmware_sim.plant.model import plant_advance
+
+
+@jit
+def check_protections(fp, i_d, i_q, omega, v_dc):
+    """Fault code (0 = none) for the measured currents (A), speed (rad/s) and DC link (V)."""
+    if np.sqrt(i_d * i_d + i_q * i_q) > fp.oc_trip:
+        return FAULT_OVER_CURRENT
+    if abs(omega) > fp.os_trip:
+        return FAULT_OVER_SPEED
+    if v_dc > fp.vdc_max:
+        return FAULT_DC_LINK_OVER_VOLTAGE
+    if v_dc < fp.vdc_min:
+        return FAULT_DC_LINK_UNDER_VOLTAGE
+    return FAULT_NONE
+
+
+@jit
+def speed_loop(fp, fs, omega_ref, omega_ref_rate):
+    """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s."""
+    e = omega_ref - fs.omega
+    if fp.ctrl_kind == CTRL_PI:
+        fs.i_q_ref, fs.speed_int = speed_pi_step(e, fs.speed_int, fp.pi_kp, fp.pi_ki, fp.T_speed, fp.i_max,
+                                                 fp.pi_anti_windup != 0)
+        fs.s = e
+    else:
+        feedforward = omega_ref_rate + fp.B_over_J * fs.omega
+        fs.i_q_ref, fs.speed_int, fs.s = smc_speed_step(
+            e, fs.speed_int, feedforward, fp.c1, fp.c2, fp.c4, fp.c5, fp.eps, fp.k, fp.delta, fp.nu, fp.mu,
+            fp.beta1, fp.beta2, fp.b, fp.dual_gain != 0, fp.T_speed, fp.gain_to_current, fp.i_max)
+
+
+@jit
+def current_loop(fp, fs, v_dc):
+    """d/q PI current control (i_d* = 0) with decoupling; sets the limited fs.v_d, fs.v_q (V)."""
+    F = type(fp.T_s)
+    w_e = F(fp.n_p) * fs.omega
+    e_d = -fs.i_d
+    e_q = fs.i_q_ref - fs.i_q
+    u_d = pi_output(e_d, fs.int_d, fp.kp_cur) - w_e * fp.L_hat * fs.i_q
+    u_q = pi_output(e_q, fs.int_q, fp.kp_cur) + w_e * (fp.L_hat * fs.i_d + fp.psi_hat)
+    v_d, v_q = limit_magnitude(u_d, u_q, v_dc / F(np.sqrt(3.0)))
+    fs.int_d = pi_integrate_back_calculation(fs.int_d, e_d, u_d, v_d, fp.kp_cur, fp.ki_cur, fp.T_s)
+    fs.int_q = pi_integrate_back_calculation(fs.int_q, e_q, u_q, v_q, fp.kp_cur, fp.ki_cur, fp.T_s)
+    fs.v_d = v_d
+    fs.v_q = v_q
+
+
+@jit
+def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_rate):
+    """One firmware tick on sampled inputs (all in the firmware precision).
+
+    i_a, i_b phase currents (A); θ_e electrical angle (rad); ω mechanical speed (rad/s); V_dc (V);
+    ω* (rad/s) and dω*/dt (rad/s²). Leaves the next PWM command in fs.v_alpha, fs.v_beta.
+    """
+    F = type(fp.T_s)
+    i_alpha, i_beta = clarke(i_a, i_b)
+    fs.i_d, fs.i_q = park(i_alpha, i_beta, theta_e)
+    fs.theta_e = theta_e
+    fs.omega = omega
+    fs.omega_ref = omega_ref
+    if fs.fault == FAULT_NONE:
+        fs.fault = check_protections(fp, fs.i_d, fs.i_q, omega, v_dc)
+    if fs.fault != FAULT_NONE:
+        fs.enabled = 0
+    if fs.enabled == 0:
+        fs.pwm_on = 0
+        fs.int_d = F(0.0)
+        fs.int_q = F(0.0)
+        fs.speed_int = F(0.0)
+        fs.i_q_ref = F(0.0)
+        fs.s = F(0.0)
+        fs.v_d = F(0.0)
+        fs.v_q = F(0.0)
+        fs.v_alpha = F(0.0)
+        fs.v_beta = F(0.0)
+        fs.div_count = 0
+        return
+    fs.pwm_on = 1
+    if fs.div_count == 0:
+        speed_loop(fp, fs, omega_ref, omega_ref_rate)
+    fs.div_count = (fs.div_count + 1) % fp.speed_divider
+    current_loop(fp, fs, v_dc)
+    theta_next = theta_e + fp.delay_comp * fp.T_s * F(fp.n_p) * omega
+    fs.v_alpha, fs.v_beta = inverse_park(fs.v_d, fs.v_q, theta_next)
+
+
+@jit
+def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load, noise_speed, noise_current,
+              log):
+    """Run n ticks of firmware + plant. Returns the number of ticks run (< n if the plant diverged).
+
+    omega_ref (rad/s), omega_ref_rate (rad/s²) and load (base load torque, N·m) are float64 arrays
+    of length n. noise_speed (rad/s) and noise_current (A, two phases) are either length n or
+    empty (no noise). ``log`` is either (n, len(LOG_COLUMNS)) float64, filled one row per tick, or
+    empty.
+    """
+    fp = fp_arr[0]
+    fs = fs_arr[0]
+    pp = pp_arr[0]
+    ps = ps_arr[0]
+    F = type(fp.T_s)
+    noisy = noise_speed.shape[0] == n
+    logging = log.shape[0] == n
+    two_pi = 2.0 * np.pi
+    for j in range(n):
+        pp.load_base = load[j]
+        theta_e_true = pp.n_p * ps.theta_m
+        i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e_true)
+        i_a, i_b = inverse_clarke(i_alpha, i_beta)
+        w = ps.omega
+        if noisy:
+            i_a += noise_current[j, 0]
+            i_b += noise_current[j, 1]
+        if fp.enc_counts > 0:
+            count = encoder_count(ps.theta_m, fp.enc_counts)
+            theta_m = count * (two_pi / fp.enc_counts)
+            if fs.div_count == 0 and fs.enabled != 0:
+                w_meas = encoder_speed(count, fs.enc_prev, fp.enc_counts, fp.speed_divider * pp.T_s)
+            else:
+                w_meas = float(fs.omega)
+            fs.enc_prev = count
+        else:
+            theta_m = ps.theta_m
+            w_meas = w
+        if noisy:
+            w_meas += noise_speed[j]
+        theta_e = wrap_angle(F(pp.n_p * theta_m - two_pi * np.floor(pp.n_p * theta_m / two_pi)))
+        firmware_tick(fp, fs, adc_sample(F(i_a), fp.adc_lsb, fp.adc_fs), adc_sample(F(i_b), fp.adc_lsb, fp.adc_fs),
+                      theta_e, F(w_meas), F(pp.v_dc), F(omega_ref[j]), F(omega_ref_rate[j]))
+        if logging:
+            row = log[j]
+            row[0] = ps.t
+            row[1] = omega_ref[j]
+            row[2] = ps.omega
+            row[3] = w_meas
+            row[4] = ps.i_d
+            row[5] = ps.i_q
+            row[6] = fs.i_q_ref
+            row[7] = fs.v_d
+            row[8] = fs.v_q
+            row[9] = ps.T_e
+            row[10] = ps.T_L
+            row[11] = fs.s
+        plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
+        ps.v_alpha = float(fs.v_alpha)
+        ps.v_beta = float(fs.v_beta)
+        ps.pwm_on = float(fs.pwm_on)
+        fs.ticks += 1
+        ps.t = fs.ticks * pp.T_s
+        if not (np.isfinite(ps.omega) and np.isfinite(ps.i_d) and np.isfinite(ps.i_q)):
+            fs.fault = FAULT_PLANT_DIVERGED
+            fs.enabled = 0
+            return j + 1
+    return n
