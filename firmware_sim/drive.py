@@ -17,7 +17,6 @@ from firmware_sim.errors import ConfigError, SimulationDiverged
 from firmware_sim.mcu.layout import (
     CTRL_PI,
     CTRL_SMC,
-    FAULT_PLANT_DIVERGED,
     LOG_COLUMNS,
     PLANT_PARAM_DTYPE,
     PLANT_STATE_DTYPE,
@@ -206,7 +205,7 @@ class Drive:
         out = np.empty((n, len(LOG_COLUMNS))) if log else _EMPTY_LOG
         done = run_ticks(n, self.fw_params, self.fw_state, self.plant_params, self.plant_state, ref, rate, load,
                          noise_speed, noise_current, out)
-        if done < n or self.fw_state[0]["fault"] == FAULT_PLANT_DIVERGED:
+        if done < n:
             raise SimulationDiverged(
                 f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
         return out if log else None
@@ -240,6 +239,9 @@ class Drive:
 
 
 def _per_tick(value: float | np.ndarray, n: int) -> np.ndarray:
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.shape == (n,) \
+            and value.flags.c_contiguous:
+        return value
     if np.isscalar(value):
         return np.full(n, float(value))  # type: ignore[arg-type]
     arr = np.ascontiguousarray(value, dtype=np.float64)

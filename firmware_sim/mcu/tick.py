@@ -153,11 +153,12 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
         if fp.enc_counts > 0:
             count = encoder_count(ps.theta_m, fp.enc_counts)
             theta_m = count * (two_pi / fp.enc_counts)
-            if fs.div_count == 0 and fs.enabled != 0:
-                w_meas = encoder_speed(count, fs.enc_prev, fp.enc_counts, fp.speed_divider * pp.T_s)
+            if fs.div_count == 0:  # a speed-loop tick: M-method over one speed period
+                period = (fp.speed_divider if fs.enabled != 0 else 1) * pp.T_s
+                w_meas = encoder_speed(count, fs.enc_prev, fp.enc_counts, period)
+                fs.enc_prev = count
             else:
                 w_meas = float(fs.omega)
-            fs.enc_prev = count
         else:
             theta_m = ps.theta_m
             w_meas = w
