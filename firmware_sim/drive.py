@@ -13,7 +13,7 @@ import numpy as np
 from firmware_sim.config import DriveCfg
 from firmware_sim.control.presets import PiPars, speed_controller
 from firmware_sim.control.smc import SmcPars
-from firmware_sim.errors import ConfigError, SimulationDiverged
+from firmware_sim.errors import ConfigError, SimulationDivergedError
 from firmware_sim.mcu.layout import (
     CTRL_PI,
     CTRL_SMC,
@@ -191,7 +191,7 @@ class Drive:
         """Run n ticks. Inputs are per-tick arrays of length n or constants.
 
         Returns the (n, len(LOG_COLUMNS)) float64 tick log when ``log`` is set, else None.
-        Raises SimulationDiverged if the plant state becomes NaN or infinite.
+        Raises SimulationDivergedError if the plant state becomes NaN or infinite.
         """
         ref = _per_tick(omega_ref, n)
         rate = _per_tick(omega_ref_rate, n)
@@ -206,7 +206,7 @@ class Drive:
         done = run_ticks(n, self.fw_params, self.fw_state, self.plant_params, self.plant_state, ref, rate, load,
                          noise_speed, noise_current, out)
         if done < n:
-            raise SimulationDiverged(
+            raise SimulationDivergedError(
                 f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
         return out if log else None
 

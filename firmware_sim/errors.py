@@ -24,5 +24,5 @@ class UnknownControllerError(ConfigError):
     """A speed controller name that the firmware does not implement."""
 
 
-class SimulationDiverged(DriveError):
+class SimulationDivergedError(DriveError):
     """The plant state became NaN or infinite, or grew beyond physical bounds."""

@@ -6,7 +6,7 @@ import pytest
 
 from firmware_sim.config import DriveCfg
 from firmware_sim.drive import Drive
-from firmware_sim.errors import ConfigError, SimulationDiverged, UnknownControllerError
+from firmware_sim.errors import ConfigError, SimulationDivergedError, UnknownControllerError
 from firmware_sim.mcu import layout
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
 
@@ -140,7 +140,7 @@ def test_divergence_raises_instead_of_returning_garbage():
     d = Drive()
     d.enable()
     d.plant_params[0]["L"] = 0.0  # a broken plant: di/dt = x/0
-    with pytest.raises(SimulationDiverged, match="not finite"):
+    with pytest.raises(SimulationDivergedError, match="not finite"):
         d.run(100, 200.0)
 
 

@@ -127,7 +127,8 @@ def test_law_equals_eq17_when_unsaturated():
     e, sigma, ff = 0.003, -0.001, 12.0
     s = e + sigma
     args = (p.k, p.delta, p.nu, p.mu, p.beta1, p.beta2, p.b, True)
-    u = ff + c1 * e + c2 * _power_reference(e, *args) + c4 * s + c5 * _power_reference(s, *args) + p.eps * math.tanh(p.mu * s)
+    u = (ff + c1 * e + c2 * _power_reference(e, *args) + c4 * s + c5 * _power_reference(s, *args)
+         + p.eps * math.tanh(p.mu * s))
     i_ref, _, s_out = _step(e, sigma, p, ff=ff, i_max=1e9)
     assert s_out == pytest.approx(s)
     assert i_ref == pytest.approx(0.003 / 1.0962 * u, rel=1e-12)
