@@ -1,0 +1,481 @@
+"""The two CAN databases (``dbc/drive.dbc``, ``dbc/bench.dbc``) and a codec bound to one node.
+
+The DBC files are the single source of truth: names, layouts, scaling, ranges and cycle times all come
+from them, and nothing here packs signal bytes by hand (only the E2E CRC byte is patched, by
+:mod:`firmware_sim.can_node.e2e`).
+
+Frame ids: every message is defined at node 0. A drive at node ``N`` (1..31) sends and receives drive
+messages at ``N << 5 | cmd`` and bench messages at ``0x400 | N << 5 | cmd``. :func:`database_for_node`
+and :func:`write_node_dbc` give a copy with the ids of one node filled in, for tools that cannot mask.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import can
+import cantools
+from cantools.database.can import Database
+from cantools.database.can import Message as DbcMessage
+
+from firmware_sim.can_node.e2e import E2EChecker, E2EStatus, next_counter, protect
+from firmware_sim.errors import ConfigError, DriveError
+
+__all__ = [
+    "BENCH_DBC",
+    "BENCH_FLAG",
+    "CMD_MASK",
+    "DBC_DIR",
+    "DLC",
+    "DRIVE_DBC",
+    "LOG_FRAME_ID_MASK",
+    "NODE_ID_MAX",
+    "NODE_ID_MIN",
+    "NODE_SHIFT",
+    "Codec",
+    "DbcNotFound",
+    "Decoded",
+    "EncodeError",
+    "FrameError",
+    "FrameErrorKind",
+    "UnknownMessageError",
+    "database_for_node",
+    "frame_id_for",
+    "load_bench_db",
+    "load_drive_db",
+    "split_frame_id",
+    "write_node_dbc",
+]
+
+DBC_DIR = Path(__file__).resolve().parents[2] / "dbc"
+"""Folder holding the databases (``<repo>/dbc``)."""
+DRIVE_DBC = DBC_DIR / "drive.dbc"
+BENCH_DBC = DBC_DIR / "bench.dbc"
+
+NODE_SHIFT = 5
+"""Frame id = ``node_id << NODE_SHIFT | cmd``."""
+CMD_MASK = 0x1F
+"""Command bits of a frame id."""
+NODE_MASK = 0x1F << NODE_SHIFT
+BENCH_FLAG = 0x400
+"""Set in every bench frame id; never in a drive frame id."""
+LOG_FRAME_ID_MASK = BENCH_FLAG | CMD_MASK
+"""``cantools decode -m 0x41F``: ignores the node bits, keeps drive and bench frames apart."""
+NODE_ID_MIN, NODE_ID_MAX = 1, 31
+DLC = 8
+"""Every frame of both databases carries exactly 8 data bytes."""
+
+E2E_SIGNALS = ("Crc", "Counter")
+"""A message with both signals is E2E Profile 1 protected (CRC byte 0, counter low nibble of byte 1)."""
+
+FrameErrorKind = Literal["length", "crc", "counter", "range", "unknown"]
+Which = Literal["drive", "bench"]
+
+
+class DbcNotFound(DriveError, FileNotFoundError):  # noqa: N818 - name fixed by the project's API
+    """A database file is missing.
+
+    Example scenarios:
+    - the package was installed without the repository's ``dbc/`` folder;
+    - ``dbc/drive.dbc`` was renamed or deleted.
+    """
+
+
+class UnknownMessageError(DriveError, KeyError):
+    """A message name that neither database defines.
+
+    Example scenarios:
+    - ``codec.encode("SpeedSetPoint", ...)`` (wrong case);
+    - a name from an old database version (ODrive's ``Axis0_...`` names).
+    """
+
+    def __str__(self) -> str:  # KeyError would repr() the message
+        return str(self.args[0]) if self.args else ""
+
+
+class EncodeError(DriveError, ValueError):
+    """Signal values that the database cannot encode.
+
+    Example scenarios:
+    - a missing or misspelt signal name, or a signal of another message;
+    - ``SpeedRef=1500`` rad/s (maximum 1000), or a NaN/infinite value;
+    - a node id outside 1..31.
+    """
+
+
+class FrameError(DriveError):
+    """A received frame addressed to this node that must not be used.
+
+    ``kind`` tells the receive-error class, so a drive can count each one:
+
+    - ``"length"``: DLC other than 8, or a remote frame;
+    - ``"crc"``: E2E CRC wrong (E2E status WRONGCRC);
+    - ``"counter"``: E2E counter repeated, too far ahead, or 15 (REPEATED, WRONGSEQUENCE, INPUTERR_WRONG);
+    - ``"range"``: a signal outside its [minimum, maximum], or not finite;
+    - ``"unknown"``: a command number that the databases do not define.
+
+    Example scenarios:
+    - a host sends ``SpeedSetpoint`` twice with the same counter (``"counter"``);
+    - a bit flip on the wire that the CAN CRC missed (``"crc"``).
+    """
+
+    def __init__(self, kind: FrameErrorKind, frame_id: int, detail: str, *, name: str | None = None,
+                 node_id: int | None = None, signals: Mapping[str, int | float] | None = None,
+                 e2e: E2EStatus | None = None) -> None:
+        where = f'"{name}"' if name else "frame"
+        super().__init__(f"{kind} error in {where} id {frame_id:#05x}: {detail}")
+        self.kind: FrameErrorKind = kind
+        #: Arbitration id of the frame.
+        self.frame_id = frame_id
+        #: Message name, or ``None`` for an unknown command.
+        self.name = name
+        #: Node the frame was addressed to.
+        self.node_id = node_id
+        #: Decoded signals when the payload could be decoded (``"range"``, ``"counter"``), else ``None``.
+        self.signals = dict(signals) if signals is not None else None
+        #: E2E status for ``"crc"`` and ``"counter"`` errors.
+        self.e2e = e2e
+        self.detail = detail
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """A received frame decoded by :meth:`Codec.decode`."""
+
+    name: str
+    node_id: int
+    frame_id: int
+    signals: dict[str, int | float]
+    """Physical values (``decode_choices=False``: value-table signals are plain ints)."""
+    data: bytes
+    timestamp: float = 0.0
+    e2e: E2EStatus | None = None
+    """E2E result for protected messages checked on decode (OK, OKSOMELOST, INITIAL or SYNC)."""
+    bus: Which = field(default="drive")
+
+
+def _load(path: Path) -> Database:
+    if not path.is_file():
+        raise DbcNotFound(f"CAN database not found: {path} (expected in the repository's dbc/ folder)")
+    db = cantools.database.load_file(path, strict=True)
+    if not isinstance(db, Database):  # pragma: no cover - a .dbc always loads as a CAN database
+        raise DbcNotFound(f"{path} is not a CAN database")
+    return db
+
+
+def load_drive_db() -> Database:
+    """Load ``dbc/drive.dbc`` (messages at node 0), strictly checked.
+
+    :raises DbcNotFound: if the file is missing.
+    """
+    return _load(DRIVE_DBC)
+
+
+def load_bench_db() -> Database:
+    """Load ``dbc/bench.dbc`` (messages at node 0, ids ``0x400 | cmd``), strictly checked.
+
+    :raises DbcNotFound: if the file is missing.
+    """
+    return _load(BENCH_DBC)
+
+
+def _check_node(node_id: int) -> int:
+    if isinstance(node_id, bool) or not isinstance(node_id, int) or not NODE_ID_MIN <= node_id <= NODE_ID_MAX:
+        raise ConfigError(f"CAN node id must be a whole number {NODE_ID_MIN}..{NODE_ID_MAX}, got {node_id!r}")
+    return node_id
+
+
+def frame_id_for(base_id: int, node_id: int) -> int:
+    """Frame id of a message defined at node 0 (``base_id``) when sent by/to ``node_id``."""
+    return (base_id & ~NODE_MASK) | _check_node(node_id) << NODE_SHIFT
+
+
+def split_frame_id(frame_id: int) -> tuple[int, int]:
+    """``(node_id, base_id)`` of an 11-bit frame id; ``base_id`` is the id at node 0."""
+    return (frame_id & NODE_MASK) >> NODE_SHIFT, frame_id & ~NODE_MASK
+
+
+def database_for_node(node_id: int, which: Which = "drive") -> Database:
+    """A fresh copy of one database with every frame id set for ``node_id``.
+
+    For tools without a frame-id mask (CANalyzer, SavvyCAN, ``cantools.tester``). Names, layouts and
+    attributes are unchanged.
+    """
+    _check_node(node_id)
+    if which not in ("drive", "bench"):
+        raise ConfigError(f'database must be "drive" or "bench", got {which!r}')
+    db = load_drive_db() if which == "drive" else load_bench_db()
+    for message in db.messages:
+        message.frame_id = frame_id_for(message.frame_id, node_id)
+    db.refresh()
+    return db
+
+
+def write_node_dbc(node_id: int, path: str | Path, which: Which = "drive") -> Path:
+    """Write :func:`database_for_node` as a DBC file, e.g. ``drive_node1.dbc``; returns the path."""
+    path = Path(path)
+    cantools.database.dump_file(database_for_node(node_id, which), path, database_format="dbc")
+    return path
+
+
+@dataclass(slots=True)
+class _Entry:
+    message: DbcMessage
+    bus: Which
+    protected: bool
+    limits: tuple[tuple[str, float | None, float | None, float], ...]
+    """(signal, minimum, maximum, tolerance) for the range checks."""
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _entry(message: DbcMessage, bus: Which) -> _Entry:
+    names = {s.name for s in message.signals}
+    limits = tuple(
+        (s.name, s.minimum, s.maximum, abs(s.conversion.scale) * 1e-6) for s in message.signals)
+    return _Entry(message, bus, all(n in names for n in E2E_SIGNALS), limits)
+
+
+class Codec:
+    """Encode and decode the frames of one node with both databases.
+
+    Parameters
+    ----------
+    node_id : int
+        This node's id, 1..31. Frames of other nodes decode to ``None``.
+    drive_db, bench_db : Database, optional
+        Databases at node 0; loaded from ``dbc/`` when not given.
+    max_delta_counter : int
+        ``MaxDeltaCounterInit`` of the receive-side E2E checkers (see :class:`~.e2e.E2EChecker`).
+
+    Sending: :meth:`encode` owns the E2E counter of each protected message (0..14, wrapping) and writes
+    the CRC. Receiving: :meth:`decode` checks length, E2E (one checker per message and node) and ranges,
+    and raises :class:`FrameError` with the class of the fault.
+    """
+
+    def __init__(self, node_id: int, *, drive_db: Database | None = None, bench_db: Database | None = None,
+                 max_delta_counter: int = 2) -> None:
+        self._node_id = _check_node(node_id)
+        self.drive_db = drive_db if drive_db is not None else load_drive_db()
+        self.bench_db = bench_db if bench_db is not None else load_bench_db()
+        self._max_delta_counter = max_delta_counter
+        E2EChecker(0, max_delta_counter)  # validate now, not on the first frame
+        self._by_name: dict[str, _Entry] = {}
+        self._by_base_id: dict[int, _Entry] = {}
+        for db, bus in ((self.drive_db, "drive"), (self.bench_db, "bench")):
+            for message in db.messages:
+                entry = _entry(message, bus)  # type: ignore[arg-type]
+                base = message.frame_id
+                expected_flag = BENCH_FLAG if bus == "bench" else 0
+                if message.is_extended_frame or base & NODE_MASK or base & BENCH_FLAG != expected_flag:
+                    raise ConfigError(
+                        f'message "{message.name}" ({bus}.dbc) must be defined at node 0 with a standard id '
+                        f"{'0x400 | cmd' if bus == 'bench' else 'cmd'}, got {base:#x}")
+                if message.name in self._by_name or base in self._by_base_id:
+                    raise ConfigError(f'message "{message.name}" ({base:#x}) is defined twice')
+                self._by_name[message.name] = entry
+                self._by_base_id[base] = entry
+        self._tx_counter: dict[str, int] = {}
+        self._checkers: dict[tuple[str, int], E2EChecker] = {}
+
+    @property
+    def node_id(self) -> int:
+        """This codec's node id."""
+        return self._node_id
+
+    @property
+    def message_names(self) -> tuple[str, ...]:
+        """Names of all messages of both databases."""
+        return tuple(self._by_name)
+
+    def _lookup(self, name: str) -> _Entry:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise UnknownMessageError(
+                f'unknown CAN message "{name}"; drive.dbc and bench.dbc define: '
+                f"{', '.join(sorted(self._by_name))}") from None
+
+    def message(self, name: str) -> DbcMessage:
+        """The cantools message definition (at node 0) named ``name``.
+
+        :raises UnknownMessageError: if neither database defines it.
+        """
+        return self._lookup(name).message
+
+    def frame_id(self, name: str) -> int:
+        """Arbitration id of message ``name`` at this node."""
+        return frame_id_for(self._lookup(name).message.frame_id, self._node_id)
+
+    def is_protected(self, name: str) -> bool:
+        """Whether message ``name`` carries E2E Profile 1 protection."""
+        return self._lookup(name).protected
+
+    def encode(self, name: str, /, **signals: int | float | str) -> can.Message:
+        """Encode message ``name`` for this node as a classic 8-byte standard frame.
+
+        Give every signal except ``Crc`` and ``Counter`` (value-table signals also take the choice name,
+        e.g. ``Controller="PTASMSC_V2"``). For protected messages the codec sets the counter (0, 1, ...,
+        14, 0, ...) per message and writes the E2E CRC. Fault injection may pass ``Counter`` (used as is,
+        the managed counter does not advance) and ``Crc`` (written as is instead of the computed CRC).
+
+        :raises UnknownMessageError: for an unknown name.
+        :raises EncodeError: for missing or extra signals, values out of range, NaN or infinity.
+        """
+        entry = self._lookup(name)
+        values = dict(signals)
+        for key, value in values.items():
+            if _is_number(value) and not math.isfinite(float(value)):  # type: ignore[arg-type]
+                raise EncodeError(f'cannot encode "{name}": signal {key} is {value}, not a finite number')
+        forced_crc = values.pop("Crc", None) if entry.protected else None
+        counter = 0
+        advance = False
+        if entry.protected:
+            given = values.pop("Counter", None)
+            advance = given is None
+            counter = self._tx_counter.get(name, 0) if given is None else given  # type: ignore[assignment]
+            values["Crc"] = 0
+            values["Counter"] = counter
+        try:
+            data = entry.message.encode(values, strict=True)
+        except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as exc:
+            raise EncodeError(f'cannot encode "{name}": {exc}') from None
+        fid = frame_id_for(entry.message.frame_id, self._node_id)
+        if entry.protected:
+            data = protect(fid, data, int(counter))
+            if forced_crc is not None:
+                data = bytes((int(forced_crc) & 0xFF,)) + data[1:]  # type: ignore[arg-type]
+            if advance:
+                self._tx_counter[name] = next_counter(int(counter))
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, dlc=DLC,
+                           is_remote_frame=False, is_fd=False, is_rx=False)
+
+    def encode_saturated(self, name: str, /, **signals: int | float | str) -> can.Message:
+        """:meth:`encode` after clamping numeric values to each signal's [minimum, maximum].
+
+        For telemetry, where a value beyond the scale (a speed past 1000 rad/s during a fault) should
+        be sent as the scale's end rather than stop the sender. NaN still raises :class:`EncodeError`.
+        """
+        message = self.message(name)
+        names = {signal.name: signal for signal in message.signals}
+        clamped: dict[str, int | float | str] = {}
+        for key, value in signals.items():
+            signal = names.get(key)
+            if signal is not None and _is_number(value):
+                if signal.minimum is not None and value < signal.minimum:  # type: ignore[operator]
+                    value = signal.minimum
+                elif signal.maximum is not None and value > signal.maximum:  # type: ignore[operator]
+                    value = signal.maximum
+            clamped[key] = value
+        return self.encode(name, **clamped)
+
+    def _classify(self, msg: can.Message) -> tuple[_Entry, int] | None:
+        if msg.is_error_frame or msg.is_extended_id:
+            return None
+        fid = msg.arbitration_id
+        node, base = split_frame_id(fid)
+        if node != self._node_id:
+            return None
+        entry = self._by_base_id.get(base)
+        if entry is None:
+            raise FrameError("unknown", fid, f"command {base & CMD_MASK:#04x} is not defined in "
+                             f"{'bench' if base & BENCH_FLAG else 'drive'}.dbc", node_id=node)
+        return entry, fid
+
+    def decode(self, msg: can.Message, *, e2e: bool = True) -> Decoded | None:
+        """Decode a received frame addressed to this node.
+
+        Checks, in this order: command known, 8 data bytes and not remote, E2E CRC and counter
+        (protected messages, when ``e2e`` is true; this advances the message's checker), signal ranges.
+
+        :returns: ``None`` for frames of other nodes, extended ids and error frames.
+        :raises FrameError: with ``kind`` ``"unknown"``, ``"length"``, ``"crc"``, ``"counter"`` or
+            ``"range"``.
+        """
+        found = self._classify(msg)
+        if found is None:
+            return None
+        entry, fid = found
+        name = entry.message.name
+        if msg.is_remote_frame:
+            raise FrameError("length", fid, "remote frames are not used", name=name, node_id=self._node_id)
+        if msg.dlc != DLC or len(msg.data) != DLC:
+            raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(msg.data)} data bytes)",
+                             name=name, node_id=self._node_id)
+        data = bytes(msg.data)
+        status: E2EStatus | None = None
+        if e2e and entry.protected:
+            status = self._checker(name).check(data)
+            if status is E2EStatus.WRONGCRC:
+                raise FrameError("crc", fid, f"E2E CRC {data[0]:#04x} is wrong", name=name,
+                                 node_id=self._node_id, e2e=status)
+            if status not in (E2EStatus.OK, E2EStatus.OKSOMELOST, E2EStatus.INITIAL, E2EStatus.SYNC):
+                raise FrameError("counter", fid, f"E2E counter {data[1] & 0x0F} gives {status.name}",
+                                 name=name, node_id=self._node_id, e2e=status,
+                                 signals=self._raw_decode(entry, data))
+        signals = self._raw_decode(entry, data)
+        for key, low, high, tol in entry.limits:
+            value = signals[key]
+            if not math.isfinite(value) or (low is not None and value < low - tol) or (
+                    high is not None and value > high + tol):
+                raise FrameError("range", fid, f"signal {key} = {value} is outside [{low}, {high}]",
+                                 name=name, node_id=self._node_id, signals=signals, e2e=status)
+        return Decoded(name=name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
+                       timestamp=msg.timestamp, e2e=status, bus=entry.bus)
+
+    def decode_or_error(self, msg: can.Message, *, e2e: bool = True) -> Decoded | FrameError | None:
+        """:meth:`decode`, returning the :class:`FrameError` instead of raising it."""
+        try:
+            return self.decode(msg, e2e=e2e)
+        except FrameError as exc:
+            return exc
+
+    @staticmethod
+    def _raw_decode(entry: _Entry, data: bytes) -> dict[str, int | float]:
+        return entry.message.decode(data, decode_choices=False, allow_truncated=False)  # type: ignore[return-value]
+
+    def _checker(self, name: str) -> E2EChecker:
+        key = (name, self._node_id)
+        checker = self._checkers.get(key)
+        if checker is None:
+            fid = frame_id_for(self._by_name[name].message.frame_id, self._node_id)
+            checker = self._checkers[key] = E2EChecker(fid, self._max_delta_counter)
+        return checker
+
+    def check_e2e(self, item: Decoded | can.Message) -> E2EStatus:
+        """Run the receive-side E2E check of this node for one frame (for ``decode(..., e2e=False)``).
+
+        Each call advances the message's checker, so checking a frame that :meth:`decode` already
+        checked reports it REPEATED.
+
+        :raises FrameError: ``"unknown"`` or ``"length"`` for frames :meth:`decode` would reject so;
+            ``ConfigError`` if the message is not E2E protected or belongs to another node.
+        """
+        if isinstance(item, Decoded):
+            if item.node_id != self._node_id:
+                raise ConfigError(
+                    f"frame of node {item.node_id} checked by the codec of node {self._node_id}")
+            name, data = item.name, item.data
+        else:
+            found = self._classify(item)
+            if found is None:
+                raise ConfigError(f"frame {item.arbitration_id:#x} is not addressed to node {self._node_id}")
+            name, data = found[0].message.name, bytes(item.data)
+            if item.is_remote_frame or len(data) != DLC:
+                raise FrameError("length", item.arbitration_id, f"expected {DLC} data bytes, got {len(data)}",
+                                 name=name, node_id=self._node_id)
+        if not self._by_name[name].protected:
+            raise ConfigError(f'message "{name}" has no E2E protection')
+        return self._checker(name).check(data)
+
+    def reset_e2e(self) -> None:
+        """Forget all E2E sequences: counters restart at 0, checkers expect an INITIAL frame."""
+        self._tx_counter.clear()
+        self._checkers.clear()
