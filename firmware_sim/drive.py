@@ -198,8 +198,10 @@ class Drive:
         load = _per_tick(load_nm, n)
         noise = self._noise
         if noise.speed_std > 0 or noise.current_std > 0:
-            noise_speed = self._rng.standard_normal(n) * noise.speed_std
-            noise_current = self._rng.standard_normal((n, 2)) * noise.current_std
+            # one (speed, i_a, i_b) triple per tick, so the stream does not depend on how runs are sliced
+            draws = self._rng.standard_normal((n, 3))
+            noise_speed = np.ascontiguousarray(draws[:, 0] * noise.speed_std)
+            noise_current = np.ascontiguousarray(draws[:, 1:] * noise.current_std)
         else:
             noise_speed, noise_current = _EMPTY_1D, _EMPTY_NOISE
         out = np.empty((n, len(LOG_COLUMNS))) if log else _EMPTY_LOG

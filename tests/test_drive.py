@@ -147,3 +147,16 @@ def test_divergence_raises_instead_of_returning_garbage():
 def test_per_tick_inputs_must_have_the_right_shape():
     with pytest.raises(ConfigError, match=r"shape \(10,\)"):
         Drive().run(10, np.zeros(5))
+
+
+def test_noise_stream_does_not_depend_on_how_the_run_is_sliced():
+    from firmware_sim.drive import NoiseCfg
+
+    logs = []
+    for chunks in ((1000,), (10,) * 100, (7, 993)):
+        d = Drive()
+        d.set_noise(NoiseCfg(speed_std=1.2, current_std=0.1, seed=3))
+        d.enable()
+        logs.append(np.concatenate([d.run(n, 100.0, log=True) for n in chunks]))
+    assert np.array_equal(logs[0], logs[1]) and np.array_equal(logs[0], logs[2])
+    assert np.std(logs[0][:, 3] - logs[0][:, 2]) == pytest.approx(1.2, rel=0.1)

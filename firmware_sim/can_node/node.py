@@ -185,13 +185,14 @@ class DriveNode:
         if previous_state == State.FAULT and self.state == State.SWITCH_ON_DISABLED:
             self.fault_code = layout.FAULT_NONE
             self.drive.clear_fault()
+            self._send_emergency(layout.FAULT_NONE)  # "error reset", as CANopen EMCY 0x0000
         if self.state == State.QUICK_STOP_ACTIVE and previous_state != State.QUICK_STOP_ACTIVE:
             self._ramp_ref = self.drive.firmware_value("omega")
         if self.state == State.OPERATION_ENABLED and previous_state != State.OPERATION_ENABLED:
             self._last_feed_s = self.time_s
         self._apply_power()
         if self.state != previous_state:
-            self._send_heartbeat()
+            self.send_heartbeat()
 
     def _on_SpeedSetpoint(self, s: dict) -> None:
         ref = float(s["SpeedRef"])
@@ -203,15 +204,14 @@ class DriveNode:
 
     def _on_ControllerSelect(self, s: dict) -> None:
         self.drive.set_controller(CONTROLLER_NAMES[int(s["Controller"])], gains=GAIN_SOURCES[int(s["GainSource"])])
-        self._send_heartbeat()
+        self.send_heartbeat()
 
     def _on_ParamRequest(self, s: dict) -> None:
         op, index, value = int(s["Op"]), int(s["Index"]), float(s["Value"])
         spec = BY_INDEX.get(index)
         status = ParamStatus.OK
         if spec is None:
-            status = ParamStatus.UNKNOWN_INDEX
-            self.rx_errors["range"] += 0  # a refused request is answered, not a frame error
+            status = ParamStatus.UNKNOWN_INDEX  # answered with a coded refusal, not counted as a frame error
         elif op == 2:
             status = check_write(spec, value, disabled=not self.drive.enabled)
             if status == ParamStatus.OK:
@@ -280,10 +280,20 @@ class DriveNode:
         self.fault_code = code
         self.state = State.FAULT_REACTION_ACTIVE
         self._ramp_ref = self.drive.firmware_value("omega")
-        frame = self.codec.encode("Emergency", ErrorCode=EMERGENCY_CODES[code], ErrorRegister=0x01,
-                                  FaultCode=code, DriveTimeMs=int(self.time_s * 1e3) & 0xFFFFFFFF)
-        self._transmit(frame)
-        self._send_heartbeat()
+        self._send_emergency(code)
+        self.send_heartbeat()
+
+    def trip(self, code: int) -> None:
+        """Open the bridge at once and latch fault ``code`` (no reaction ramp: time is not advancing)."""
+        self.drive.disable()
+        self.fault_code = code
+        self.state = State.FAULT
+        self._send_emergency(code)
+        self.send_heartbeat()
+
+    def _send_emergency(self, code: int) -> None:
+        self._send("Emergency", ErrorCode=EMERGENCY_CODES.get(code, 0), ErrorRegister=0x01 if code else 0x00,
+                   FaultCode=code, DriveTimeMs=int(self.time_s * 1e3) & 0xFFFFFFFF)
 
     def _slice_reference(self) -> tuple[float, float]:
         """Speed reference (rad/s) and its rate for the coming slice, by state."""
@@ -306,10 +316,10 @@ class DriveNode:
         stopped = abs(self.drive.firmware_value("omega")) < self.cfg.stop_speed_rad_s and self._ramp_ref == 0.0
         if self.state == State.QUICK_STOP_ACTIVE and stopped:
             self.state = State.SWITCH_ON_DISABLED
-            self._send_heartbeat()
+            self.send_heartbeat()
         elif self.state == State.FAULT_REACTION_ACTIVE and (stopped or not self.drive.enabled):
             self.state = State.FAULT
-            self._send_heartbeat()
+            self.send_heartbeat()
         self._apply_power()
 
     def run_slice(self) -> None:
@@ -338,7 +348,7 @@ class DriveNode:
         self.drive.disable()
         if self.state in POWERED:
             self.state = State.SWITCH_ON_DISABLED
-        self._send_heartbeat()
+        self.send_heartbeat()
 
     # --- sending --------------------------------------------------------------------------------
     def _transmit(self, frame: can.Message) -> None:
@@ -350,7 +360,7 @@ class DriveNode:
     def _send(self, name: str, **signals: float | int) -> None:
         self._transmit(self.codec.encode_saturated(name, **signals))
 
-    def _send_heartbeat(self) -> None:
+    def send_heartbeat(self) -> None:
         self._send_cyclic("Heartbeat")
 
     def mcu_load(self) -> tuple[float, float]:

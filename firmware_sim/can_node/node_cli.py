@@ -1,0 +1,91 @@
+"""``pmsm-drive --interface I --channel C [--node-id N] [--pacing realtime|lockstep]``: the drive process."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from dataclasses import replace
+
+import can
+
+from firmware_sim.can_node.node import DriveNode, NodeCfg
+from firmware_sim.can_node.pacing import PACINGS, PacingCfg, serve
+from firmware_sim.config import CONTROLLER_NAMES, DriveCfg, drive_setting_names
+from firmware_sim.drive import Drive
+from firmware_sim.errors import ConfigError
+
+
+def parse_bus_option(text: str) -> tuple[str, object]:
+    """KEY=VALUE for python-can's bus constructor; numbers and true/false are converted."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    lowered = raw.lower()
+    if lowered in ("true", "false"):
+        return key, lowered == "true"
+    for cast in (int, float):
+        try:
+            return key, cast(raw)
+        except ValueError:
+            pass
+    return key, raw
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pmsm-drive",
+        description="The emulated PMSM drive as a CAN node (any python-can interface). "
+        "`pmsm-drive bench` measures the compiled tick instead.")
+    p.add_argument("--interface", "-i", required=True, help="python-can interface: socketcan, virtual, "
+                   "udp_multicast, slcan, ...")
+    p.add_argument("--channel", "-c", required=True, help="channel, e.g. vcan0")
+    p.add_argument("--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
+    p.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
+                   help="extra keyword argument for can.Bus (repeatable)")
+    p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
+    p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
+    p.add_argument("--time-scale", type=float, default=1.0,
+                   help="realtime only: drive seconds per wall second (e.g. 0.1 on a slow machine)")
+    p.add_argument("--watchdog-ms", type=float, default=100.0, help="command watchdog timeout (default 100 ms)")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="ptasmsc-v2", help="controller at power-up")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                   type=parse_bus_option, help=f"drive setting ({', '.join(drive_setting_names())})")
+    p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
+    return p
+
+
+def node_main(argv: list[str]) -> int:
+    """Run the drive node until SIGINT/SIGTERM (or --duration); returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.time_scale > 0:
+        parser.error(f"--time-scale must be > 0, got {args.time_scale}")
+    try:
+        cfg = replace(DriveCfg(), **dict(args.settings))
+        node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
+    except (ConfigError, TypeError) as exc:
+        parser.error(str(exc))
+    kwargs = dict(args.bus_option)
+    if args.bitrate:
+        kwargs["bitrate"] = args.bitrate
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        print(f"error: cannot open CAN interface {args.interface!r} channel {args.channel!r}: {exc}",
+              file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    if args.duration is not None:
+        threading.Timer(args.duration, stop.set).start()
+    try:
+        node = DriveNode(bus, Drive(cfg=cfg, controller=args.controller), node_cfg)
+        print(f"pmsm-drive: node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",
+              file=sys.stderr, flush=True)
+        serve(node, PacingCfg(mode=args.pacing, time_scale=args.time_scale), stop)
+    finally:
+        bus.shutdown()
+    return 0
