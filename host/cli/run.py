@@ -101,7 +101,8 @@ def _do_run(args: argparse.Namespace) -> int:
                                complete=t0 is not None)
     result = analyze_log(log_path, sc, args.node_id, t0)
     write_series_csv(out / "timeseries.csv", result.series)
-    plot_runs([(f"{args.controller} (CAN)", result.series)], out / "speed_iq.png", f"{sc.name}: {args.controller} over CAN")
+    plot_runs([(f"{args.controller} (CAN)", result.series)], out / "speed_iq.png",
+              f"{sc.name}: {args.controller} over CAN")
     payload = {"scenario": sc.name, "controller": args.controller, "metrics": result.metrics}
     (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     if args.json:
