@@ -33,11 +33,8 @@ COPY firmware_sim /app/firmware_sim
 COPY host /app/host
 COPY dbc /app/dbc
 COPY scenarios /app/scenarios
+# firmware_sim/can_node/dbc is a link to /app/dbc: the wheel carries the databases as package data.
 RUN pip install . \
- # The CAN databases are read from <package>/../../dbc (firmware_sim/can_node/database.py:
- # DBC_DIR), i.e. a repository checkout; a plain `pip install .` puts the package in
- # site-packages, so point that spot at the copy in /app.
- && ln -s /app/dbc "$(python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/dbc" \
  && pmsm-drive --help > /dev/null \
  && pmsm-host --help > /dev/null
 

@@ -52,8 +52,8 @@ __all__ = [
     "write_node_dbc",
 ]
 
-DBC_DIR = Path(__file__).resolve().parents[2] / "dbc"
-"""Folder holding the databases (``<repo>/dbc``)."""
+DBC_DIR = Path(__file__).parent / "dbc"
+"""Folder holding the databases: a link to ``<repo>/dbc`` in a checkout, a copy in an installed wheel."""
 DRIVE_DBC = DBC_DIR / "drive.dbc"
 BENCH_DBC = DBC_DIR / "bench.dbc"
 
