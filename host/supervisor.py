@@ -40,7 +40,6 @@ class SupervisorCfg:
     pacing: str = "lockstep"
     node_id: int = 1
     tick_hz: int = 10_000
-    slice_ticks: int = 10
     setpoint_period_s: float = 0.010
     command_period_s: float = 0.050
     reply_timeout_s: float = 2.0
@@ -49,8 +48,13 @@ class SupervisorCfg:
     """Drive seconds allowed for the quick stop at the end."""
 
     @property
+    def slice_ticks(self) -> int:
+        """Ticks per SYNC: one 1 ms slice."""
+        return self.tick_hz // 1000
+
+    @property
     def slice_s(self) -> float:
-        return self.slice_ticks / self.tick_hz
+        return 1e-3
 
 
 def meta_path(log_path: Path) -> Path:
@@ -99,6 +103,7 @@ class Supervisor:
         self._closed = False
         self._rt_deadline: float | None = None
         self._sync_done: tuple[int, float] | None = None
+        self.param_replies: dict[int, tuple[int, float]] = {}
 
     # --- logging and sending --------------------------------------------------------------------
     def _stamp(self) -> float:
@@ -139,6 +144,9 @@ class Supervisor:
             self.heartbeat = decoded.signals
             self.state = State(int(decoded.signals["State"]))
             self.fault_code = int(decoded.signals["FaultCode"])
+        elif decoded.name == "ParamResponse":
+            self.param_replies[int(decoded.signals["Index"])] = (int(decoded.signals["Status"]),
+                                                                 float(decoded.signals["Value"]))
         elif decoded.name == "BenchSyncDone":
             self._sync_done = (int(decoded.signals["Sequence"]), float(decoded.signals["DriveTimeUs"]) * 1e-6)
         return decoded.name
@@ -203,9 +211,25 @@ class Supervisor:
             self.advance(1)
         return self.state == wanted
 
+    def read_param(self, index: int) -> float:
+        """Read a drive parameter by index (ParamRequest/ParamResponse); raises HostError on refusal."""
+        self.param_replies.pop(index, None)
+        self.send("ParamRequest", Op=1, Index=index, Value=0.0)
+        for _ in range(self._reply_slices(1)):
+            self.advance(1)
+            if index in self.param_replies:
+                status, value = self.param_replies[index]
+                if status != 0:
+                    raise HostError(f"the drive refused to read parameter {index:#06x} (status {status})")
+                return value
+        raise HostError(f"the drive did not answer a read of parameter {index:#06x}")
+
     # --- the run ----------------------------------------------------------------------------------
     def bring_up(self, controller: str, gains: str = "equations") -> None:
-        """Select the controller and walk the CiA 402 states to operation enabled."""
+        """Check the drive's tick, select the controller and walk the CiA 402 states to operation enabled."""
+        tick_hz = int(round(self.read_param(0x0010)))
+        if tick_hz != self.cfg.tick_hz:
+            raise HostError(f"the drive ticks at {tick_hz} Hz, the host was set up for {self.cfg.tick_hz} Hz")
         self.send("ControllerSelect", Controller=CONTROLLER_NAMES.index(controller),
                   GainSource=GAIN_SOURCES.index(gains))
         self.send("SpeedSetpoint", SpeedRef=0.0, AccelFeedForward=0)
@@ -220,8 +244,8 @@ class Supervisor:
             if not self.wait_for_state(wanted, max_slices=self._reply_slices()):
                 raise HostError(f"the drive did not reach {wanted.name} (state {self._state_text()})")
 
-    def _reply_slices(self) -> int:
-        return max(1, int(round(self.cfg.reply_timeout_s / self.cfg.slice_s)))
+    def _reply_slices(self, wall_factor: float = 1.0) -> int:
+        return max(1, int(round(self.cfg.reply_timeout_s * wall_factor / self.cfg.slice_s)))
 
     def _state_text(self) -> str:
         if self.state is None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import can
 import numpy as np
@@ -54,7 +54,8 @@ class NodeCfg:
     node_id : int
         1..31.
     slice_ticks : int
-        Ticks per slice; telemetry cycle times must be whole multiples of a slice.
+        Ticks per slice; 0 means 1 ms of ticks (tick_hz / 1000). Telemetry cycle times must be whole
+        multiples of a slice.
     watchdog_timeout_s : float
         No valid Command or SpeedSetpoint for this long (drive time) while the bridge is on →
         quick stop, then fault CommandTimeout.
@@ -67,7 +68,7 @@ class NodeCfg:
     """
 
     node_id: int = 1
-    slice_ticks: int = 10
+    slice_ticks: int = 0
     watchdog_timeout_s: float = 0.1
     quick_stop_decel_rad_s2: float = 2000.0
     stop_speed_rad_s: float = 1.0
@@ -76,8 +77,8 @@ class NodeCfg:
     def __post_init__(self) -> None:
         if not 1 <= self.node_id <= 31:
             raise ConfigError(f"node id must be 1..31, got {self.node_id}")
-        if self.slice_ticks < 1:
-            raise ConfigError(f"slice_ticks must be >= 1, got {self.slice_ticks}")
+        if self.slice_ticks < 0:
+            raise ConfigError(f"slice_ticks must be >= 0 (0 = 1 ms), got {self.slice_ticks}")
         if not self.watchdog_timeout_s > 0:
             raise ConfigError(f"watchdog timeout must be > 0 s, got {self.watchdog_timeout_s}")
 
@@ -101,7 +102,13 @@ class DriveNode:
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.bus = bus
         self.drive = drive
-        self.cfg = cfg or NodeCfg()
+        cfg = cfg or NodeCfg()
+        if cfg.slice_ticks == 0:
+            if drive.cfg.tick_hz % 1000:
+                raise ConfigError(f"tick rate {drive.cfg.tick_hz} Hz is not a whole number of ticks per 1 ms slice; "
+                                  "give NodeCfg.slice_ticks")
+            cfg = replace(cfg, slice_ticks=drive.cfg.tick_hz // 1000)
+        self.cfg = cfg
         self.codec = Codec(self.cfg.node_id)
         self._clock = clock
         self.state = State.SWITCH_ON_DISABLED

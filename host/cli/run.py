@@ -42,6 +42,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
                    help="extra keyword argument for can.Bus (repeatable)")
     p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (default 1)")
+    p.add_argument("--tick-hz", type=int, default=10_000, help="external drive's tick rate (checked over CAN)")
     p.add_argument("--pacing", choices=PACINGS, default="lockstep", help="default lockstep")
     p.add_argument("--log", type=Path, default=None,
                    help="log file; .log (candump, default), .asc or .blf (default <out>/run.log)")
@@ -81,7 +82,8 @@ def _do_run(args: argparse.Namespace) -> int:
         raise HostError(f"--node-id must be 1..31, got {args.node_id}")
     out = args.out or Path("out") / sc.name / f"{args.controller}-can"
     log_path = args.log or out / "run.log"
-    cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=drive_cfg_for(sc).tick_hz)
+    tick_hz = drive_cfg_for(sc, dict(args.settings)).tick_hz if args.interface is None else args.tick_hz
+    cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=tick_hz)
     with ExitStack() as stack:
         bus, channel = _open_bus(args, sc, stack)
         sup = Supervisor(bus, log_path, cfg, log_channel=channel)
