@@ -8,29 +8,12 @@ import sys
 import threading
 from dataclasses import replace
 
-import can
-
+from firmware_sim.can_node.bus_options import add_bus_options, open_bus, parse_bus_option
 from firmware_sim.can_node.node import DriveNode, NodeCfg
 from firmware_sim.can_node.pacing import PACINGS, PacingCfg, serve
 from firmware_sim.config import CONTROLLER_NAMES, DriveCfg, drive_setting_names
 from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError
-
-
-def parse_bus_option(text: str) -> tuple[str, object]:
-    """KEY=VALUE for python-can's bus constructor; numbers and true/false are converted."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    lowered = raw.lower()
-    if lowered in ("true", "false"):
-        return key, lowered == "true"
-    for cast in (int, float):
-        try:
-            return key, cast(raw)
-        except ValueError:
-            pass
-    return key, raw
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,9 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", "-i", required=True, help="python-can interface: socketcan, virtual, "
                    "udp_multicast, slcan, ...")
     p.add_argument("--channel", "-c", required=True, help="channel, e.g. vcan0")
-    p.add_argument("--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
-    p.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
-                   help="extra keyword argument for can.Bus (repeatable)")
+    add_bus_options(p)
     p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
     p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
     p.add_argument("--time-scale", type=float, default=1.0,
@@ -67,15 +48,7 @@ def node_main(argv: list[str]) -> int:
         node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
     except (ConfigError, TypeError) as exc:
         parser.error(str(exc))
-    kwargs = dict(args.bus_option)
-    if args.bitrate:
-        kwargs["bitrate"] = args.bitrate
-    try:
-        bus = can.Bus(interface=args.interface, channel=args.channel, **kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        print(f"error: cannot open CAN interface {args.interface!r} channel {args.channel!r}: {exc}",
-              file=sys.stderr)
-        return 1
+    bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 from tqdm import tqdm
 
-from firmware_sim.can_node.node_cli import parse_bus_option
+from firmware_sim.can_node.bus_options import add_bus_options, open_bus
 from firmware_sim.can_node.pacing import PACINGS
 from firmware_sim.config import GAIN_SOURCES
 from host.analysis.canlog import analyze_log
@@ -38,9 +38,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", choices=GAIN_SOURCES, default="equations", help="PTASMSC gain source")
     p.add_argument("--interface", "-i", default=None, help="python-can interface (default: embedded virtual bus)")
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
-    p.add_argument("--bitrate", type=int, default=None)
-    p.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
-                   help="extra keyword argument for can.Bus (repeatable)")
+    add_bus_options(p)
     p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (default 1)")
     p.add_argument("--tick-hz", type=int, default=10_000, help="external drive's tick rate (checked over CAN)")
     p.add_argument("--pacing", choices=PACINGS, default="lockstep", help="default lockstep")
@@ -65,13 +63,7 @@ def _open_bus(args: argparse.Namespace, sc: Scenario, stack: ExitStack) -> tuple
         ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
         print(f"warning: drive settings {', '.join(ignored)} are not sent to an external drive; "
               "start pmsm-drive with --set for them", file=sys.stderr)
-    kwargs = dict(args.bus_option)
-    if args.bitrate:
-        kwargs["bitrate"] = args.bitrate
-    try:
-        bus = can.Bus(interface=args.interface, channel=args.channel, **kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise HostError(f"cannot open CAN interface {args.interface!r} channel {args.channel!r}: {exc}") from None
+    bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stack.callback(bus.shutdown)
     return bus, str(args.channel)
 
