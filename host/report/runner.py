@@ -13,9 +13,9 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -68,7 +68,6 @@ class RunOutput:
     metrics: dict[str, float | None]
     series: dict[str, np.ndarray] | None = None
     elapsed_s: float = 0.0
-    extra: dict[str, float] = field(default_factory=dict)
 
 
 @lru_cache(maxsize=64)
@@ -103,8 +102,7 @@ def run_one(spec: RunSpec) -> RunOutput:
                      elapsed_s=time.perf_counter() - t0)
 
 
-def run_all(specs: Sequence[RunSpec], jobs: int | None = None, progress: bool = True,
-            on_done: Callable[[RunOutput], None] | None = None) -> list[RunOutput]:
+def run_all(specs: Sequence[RunSpec], jobs: int | None = None, progress: bool = True) -> list[RunOutput]:
     """Run every spec, in parallel over ``jobs`` processes (default: all cores); results in spec order.
 
     ``jobs`` = 1 runs in this process (no pool). The progress bar goes to stderr.
@@ -128,8 +126,4 @@ def run_all(specs: Sequence[RunSpec], jobs: int | None = None, progress: bool = 
                     bar.update()
     finally:
         bar.close()
-    results = [o for o in out if o is not None]
-    if on_done is not None:
-        for o in results:
-            on_done(o)
-    return results
+    return [o for o in out if o is not None]
