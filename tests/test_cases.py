@@ -185,13 +185,15 @@ def test_case6d_tracking_std_finite_and_below_the_sensor_noise(ctrl: str) -> Non
     assert std < r.scenario.noise.speed_std_rad_s
 
 
-@pytest.mark.xfail(strict=True, reason="physics: a higher-bandwidth loop passes more measurement noise into the "
-                   "true speed; pi-paper (50 rad/s crossover) filters the σ = 1.22 rad/s noise better than "
-                   "PTASMSC-V2. The paper's claim (6.82 vs 0.12 rad/s) does not hold here; reported, not weakened.")
-def test_case6d_ptasmsc_v2_tracks_better_than_the_paper_like_pi() -> None:
-    v2 = run("case6d_noise_shift", "ptasmsc-v2").metrics["tracking_std_rad_s"]
-    pi = run("case6d_noise_shift", "pi-paper").metrics["tracking_std_rad_s"]
-    assert v2 < pi
+def test_case6d_measurement_noise_reaches_the_true_speed_in_proportion_to_loop_bandwidth() -> None:
+    """Speed-sensor noise enters the true speed through the loop's complementary sensitivity.
+
+    The higher the loop bandwidth, the more of the σ = 1.22 rad/s noise passes: pi-paper (50 rad/s
+    crossover) < pi (200 rad/s) < PTASMSC-V2. This is the reverse of the paper's Table 6 (PI 6.82
+    vs PTASMSC 0.12 rad/s), which the report lists as not reproduced.
+    """
+    std = {c: run("case6d_noise_shift", c).metrics["tracking_std_rad_s"] for c in ("pi-paper", "pi", "ptasmsc-v2")}
+    assert std["pi-paper"] < std["pi"] < std["ptasmsc-v2"], std
 
 
 # ------------------------------------------------------------------------------------ Case 1 / 7

@@ -176,3 +176,27 @@ def test_shipped_scenario_with_perfect_tracking() -> None:
     assert {k for k, v in res.items() if v is not None} == asked
     assert res["settling_time_s"] == pytest.approx(0.02 * math.log(50), abs=1e-5)
     assert res["iq_ripple_pp_a"] == 0.0
+
+
+def test_step_metrics_use_the_events_target_even_if_the_window_reaches_the_next_step(tmp_path: Path) -> None:
+    """A window from a 50 → 200 step to past the next step (→ 100) still judges against 200 rad/s."""
+    path = tmp_path / "two_steps.toml"
+    path.write_text(
+        "duration_s = 0.4\n"
+        "[[speed]]\nt_s = 0.0\ntarget_rad_s = 50.0\n"
+        "[[speed]]\nt_s = 0.1\ntarget_rad_s = 200.0\n"
+        "[[speed]]\nt_s = 0.3\ntarget_rad_s = 100.0\n"
+        '[[windows]]\nname = "up"\nevent = "speed_step"\nevent_t_s = 0.1\nt_start_s = 0.1\nt_end_s = 0.3\n'
+        'metrics = ["overshoot_pct", "settling_time_s"]\n')
+    sc = load_scenario(path)
+    t = np.arange(0, 0.4, 1e-4)
+    ref, _ = speed_reference(sc, t)
+    tau = 0.01
+    omega = np.where(t < 0.1, 50.0, 200.0 - 150.0 * np.exp(-(t - 0.1) / tau))
+    omega = np.where(t > 0.3 + 1e-6, 100.0, omega)  # the drive answers the next step after it
+    zeros = np.zeros_like(t)
+    ts = {"t": t, "omega_ref": ref, "omega": omega, "i_d": zeros, "i_q": zeros, "i_q_ref": zeros, "v_d": zeros,
+          "v_q": zeros, "T_e": zeros, "T_L": zeros}
+    got = evaluate(sc, ts)
+    assert got["overshoot_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert got["settling_time_s"] == pytest.approx(tau * math.log(50), rel=0.01)

@@ -83,9 +83,11 @@ def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> 
         "torque_ripple_pct": lambda: m.torque_ripple_pct(sig("T_e")),
     }
     if w.event == "speed_step" and ev is not None:
-        # step levels from the scenario: the reference just before the event and at the window end
+        # step levels from the scenario: the reference just before the event and the event's target
+        # (not the reference at the window end, which a later step may already have changed)
         ref, _ = _scenario.speed_reference(sc, np.array([ev - 1e-9, w.t_end_s]))
-        step = {"y_initial": float(ref[0]), "y_final": float(ref[1]), "t_event": ev}
+        target = next((e.target_rad_s for e in sc.speed if abs(e.t_s - ev) < 1e-9), float(ref[1]))
+        step = {"y_initial": float(ref[0]), "y_final": float(target), "t_event": ev}
         calc["overshoot_pct"] = lambda: m.overshoot_pct(t, sig("omega"), **step)
         calc["rise_time_s"] = lambda: m.rise_time_s(t, sig("omega"), **step)
         calc["settling_time_s"] = lambda: m.settling_time_s(
