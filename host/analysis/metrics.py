@@ -296,7 +296,15 @@ def iq_thd_pct(t: Array, i_q: Array, freq_hz: float, max_order: int = THD_MAX_OR
     orders = [n for n in range(1, max_order + 1) if n * freq_hz < nyquist]
     # a least-squares fit needs more samples than unknowns (1 + 2 per order)
     orders = orders[: max(1, (int(keep.sum()) - 2) // 2)]
-    _, amp = harmonic_fit(t[keep], i_q[keep], freq_hz, orders)
+    x = i_q[keep]
+    periods = x.size * float(np.median(np.diff(t))) * freq_hz
+    if abs(periods - round(periods)) < 1e-6 and orders[-1] * round(periods) < x.size // 2:
+        # whole periods, uniformly sampled: the harmonics are orthogonal and the least-squares fit
+        # is the DFT at bins n·periods (same answer, O(N log N) instead of O(N·orders²))
+        spectrum = np.fft.rfft(x - x.mean())
+        amp = 2.0 * spectrum[np.asarray(orders) * round(periods)] / x.size
+    else:
+        _, amp = harmonic_fit(t[keep], x, freq_hz, orders)
     fundamental = abs(amp[0])
     if fundamental <= 1e-12 * max(float(np.max(np.abs(i_q[keep]))), 1e-300):
         return None
