@@ -172,6 +172,11 @@ class Drive:
         """True DC-link voltage (V) seen by the inverter and the firmware's measurement."""
         self.plant_params[0]["v_dc"] = v_dc
 
+    def reset_plant(self) -> None:
+        """Put the plant back at rest (currents, speed, angle and PWM register zero); parameters are kept."""
+        self.plant_state[0] = np.zeros(1, PLANT_STATE_DTYPE)[0]
+        self.plant_state[0]["t"] = self.time_s
+
     def enable(self) -> None:
         """Enable the PWM and the control loops (operation enabled)."""
         self.fw_state[0]["enabled"] = 1

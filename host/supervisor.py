@@ -42,7 +42,7 @@ class SupervisorCfg:
     tick_hz: int = 10_000
     setpoint_period_s: float = 0.010
     command_period_s: float = 0.050
-    reply_timeout_s: float = 2.0
+    reply_timeout_s: float = 5.0
     """Wall seconds to wait for a SYNC answer or a state change before giving up."""
     stop_timeout_s: float = 2.0
     """Drive seconds allowed for the quick stop at the end."""
@@ -92,12 +92,13 @@ class Supervisor:
         self._log_channel = log_channel
         self._own = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                      if "Host" in m.senders}
-        self.epoch = time.time()
+        self.epoch = float(int(time.time()))  # whole seconds: lockstep stamps are then exact µs in the log
         self.drive_time_s = 0.0
         self.state: State | None = None
         self.fault_code = 0
         self.heartbeat: dict[str, float | int] = {}
         self.frames_logged = 0
+        self.first_stamp: float | None = None
         self.rx_undecodable = 0
         self._seq = 0
         self._closed = False
@@ -114,6 +115,8 @@ class Supervisor:
                             is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
                             data=msg.data, is_rx=is_rx, channel=self._log_channel)
         self._writer.on_message_received(entry)
+        if self.first_stamp is None:
+            self.first_stamp = timestamp
         self.frames_logged += 1
 
     def send(self, name: str, **signals: float | int | str) -> None:
@@ -307,7 +310,10 @@ class Supervisor:
     def write_meta(self, sc: Scenario, controller: str, t0: float | None, **extra: object) -> Path:
         """Write the sidecar metadata that ``analyze`` reads."""
         meta = {"scenario": str(sc.path), "scenario_name": sc.name, "controller": controller,
-                "node_id": self.cfg.node_id, "pacing": self.cfg.pacing, "t0": t0, "duration_s": sc.duration_s,
+                "node_id": self.cfg.node_id, "pacing": self.cfg.pacing, "t0": t0,
+                "t0_after_first_frame_s": (None if t0 is None or self.first_stamp is None
+                                           else round(t0 - self.first_stamp, 6)),
+                "duration_s": sc.duration_s,
                 "slice_s": self.cfg.slice_s, **extra}
         path = meta_path(self.log_path)
         path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")

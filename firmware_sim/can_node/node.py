@@ -133,6 +133,7 @@ class DriveNode:
                           if not {"Drive", "Bench"}.isdisjoint(m.senders)}
         self._cyclic = self._cyclic_schedule()
         self.drive.disable()
+        self.drive.run(0)  # load (or compile) the tick now, not inside the first slice a host waits for
 
     # --- schedule ------------------------------------------------------------------------------
     def _cyclic_schedule(self) -> list[tuple[str, int]]:
@@ -156,6 +157,11 @@ class DriveNode:
         return self.drive.time_s
 
     @property
+    def drive_time_us(self) -> int:
+        """Drive time in whole µs, exact from the tick counter."""
+        return self.drive.ticks * 1_000_000 // self.drive.cfg.tick_hz
+
+    @property
     def slice_s(self) -> float:
         """Length of one slice of drive time (s)."""
         return self.cfg.slice_ticks * self.drive.cfg.T_s
@@ -176,10 +182,10 @@ class DriveNode:
             return None
         if decoded is None or decoded.name in self._tx_names:
             return None
-        self.rx_frames += 1
         handler = getattr(self, f"_on_{decoded.name}", None)
-        if handler is not None:
-            handler(decoded.signals)
+        if handler is not None and handler(decoded.signals) is False:
+            return None  # refused by the application (counted there); it does not feed the watchdog
+        self.rx_frames += 1
         if decoded.name in _WATCHDOG_FEEDERS:
             self._last_feed_s = self.time_s
         return decoded
@@ -201,13 +207,14 @@ class DriveNode:
         if self.state != previous_state:
             self.send_heartbeat()
 
-    def _on_SpeedSetpoint(self, s: dict) -> None:
+    def _on_SpeedSetpoint(self, s: dict) -> bool:
         ref = float(s["SpeedRef"])
         if abs(ref) > self.speed_limit:
             self.rx_errors["range"] += 1
-            return
+            return False
         self.speed_ref = ref
         self.accel_ff = float(s["AccelFeedForward"])
+        return True
 
     def _on_ControllerSelect(self, s: dict) -> None:
         self.drive.set_controller(CONTROLLER_NAMES[int(s["Controller"])], gains=GAIN_SOURCES[int(s["GainSource"])])
@@ -300,7 +307,7 @@ class DriveNode:
 
     def _send_emergency(self, code: int) -> None:
         self._send("Emergency", ErrorCode=EMERGENCY_CODES.get(code, 0), ErrorRegister=0x01 if code else 0x00,
-                   FaultCode=code, DriveTimeMs=int(self.time_s * 1e3) & 0xFFFFFFFF)
+                   FaultCode=code, DriveTimeMs=(self.drive_time_us // 1000) & 0xFFFFFFFF)
 
     def _slice_reference(self) -> tuple[float, float]:
         """Speed reference (rad/s) and its rate for the coming slice, by state."""
@@ -317,7 +324,8 @@ class DriveNode:
         """Faults, watchdog and the ends of quick stop and fault reaction (after each slice)."""
         if self.drive.fault != layout.FAULT_NONE and self.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             self._enter_fault(self.drive.fault)
-        if (self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
+        # the watchdog guards operation enabled only: a quick stop is already bringing the motor down
+        if (self.state == State.OPERATION_ENABLED
                 and self.time_s - self._last_feed_s > self.watchdog_timeout_s + 1e-9):
             self._enter_fault(layout.FAULT_COMMAND_TIMEOUT)
         stopped = abs(self.drive.firmware_value("omega")) < self.cfg.stop_speed_rad_s and self._ramp_ref == 0.0
@@ -338,6 +346,7 @@ class DriveNode:
             self.drive.run(self.cfg.slice_ticks, ref, rate, self._load_base)
         except SimulationDivergedError:
             self.drive.disable()
+            self.drive.reset_plant()  # the emulated world restarts at rest; the fault tells the host
             if self.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
                 self._enter_fault(layout.FAULT_PLANT_DIVERGED)
         used = self._clock() - started
@@ -365,7 +374,9 @@ class DriveNode:
             self.tx_errors = getattr(self, "tx_errors", 0) + 1  # a full queue or bus-off must not stop the MCU
 
     def _send(self, name: str, **signals: float | int) -> None:
-        self._transmit(self.codec.encode_saturated(name, **signals))
+        # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
+        clean = {k: (v if np.isfinite(v) else 0) for k, v in signals.items()}
+        self._transmit(self.codec.encode_saturated(name, **clean))
 
     def send_heartbeat(self) -> None:
         self._send_cyclic("Heartbeat")
@@ -397,7 +408,7 @@ class DriveNode:
         if name == "TelemetryVoltage":
             return {"Vd": float(fw["v_d"]), "Vq": float(fw["v_q"]), "Vdc": float(d.plant_params[0]["v_dc"])}
         if name == "TelemetryTime":
-            return {"DriveTimeUs": int(round(self.time_s * 1e6)), "TickCounter": d.ticks & 0xFFFF}
+            return {"DriveTimeUs": self.drive_time_us, "TickCounter": d.ticks & 0xFFFF}
         if name == "McuStatus":
             load_pct, p99 = self.mcu_load()
             return {"TickLoadPct": load_pct, "Overruns": min(self.overruns, 0xFFFF),
@@ -412,4 +423,4 @@ class DriveNode:
 
     def send_sync_done(self, sequence: int) -> None:
         """Answer a lockstep SYNC once its ticks have run."""
-        self._send("BenchSyncDone", Sequence=sequence, DriveTimeUs=int(round(self.time_s * 1e6)))
+        self._send("BenchSyncDone", Sequence=sequence, DriveTimeUs=self.drive_time_us)

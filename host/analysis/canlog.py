@@ -18,6 +18,8 @@ import numpy as np
 from firmware_sim.can_node.database import Codec, FrameError
 from host.errors import HostError
 
+_HALF_US = 0.5e-6
+
 _FIELDS = {
     "TelemetrySpeed": ("Speed", "SpeedRef"),
     "TelemetryCurrent": ("Iq", "IqRef", "Id", "Torque"),
@@ -33,6 +35,8 @@ class DecodedLog:
     times: dict[str, np.ndarray] = field(default_factory=dict)
     values: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     frames: int = 0
+    first_timestamp: float | None = None
+    """Stamp of the log's first frame (formats such as .asc store times relative to their start)."""
     undecodable: int = 0
     other_nodes: int = 0
     counts: dict[str, int] = field(default_factory=dict)
@@ -54,6 +58,8 @@ def read_log(path: Path, node_id: int) -> DecodedLog:
     try:
         for msg in reader:
             out.frames += 1
+            if out.first_timestamp is None:
+                out.first_timestamp = msg.timestamp
             try:
                 decoded = codec.decode(msg, e2e=False)
             except FrameError:
@@ -92,9 +98,14 @@ def series_from_log(log: DecodedLog, t0: float, duration_s: float | None = None)
     if "TelemetrySpeed" not in log.times:
         raise HostError("the log holds no TelemetrySpeed frames of this node: wrong --node-id, or not a drive log")
     grid_abs = log.times["TelemetrySpeed"]
-    keep = grid_abs > t0 + 1e-7  # samples after scenario time 0 (the first ends the first slice)
+    # Log stamps have µs resolution (a float64 epoch of ~1.8e9 s even has a 0.24 µs step), so t0 is
+    # taken to the µs too, and samples count as after t0 (the first ends the first slice) or before
+    # the end with a margin of a quarter sample period.
+    t0 = round(t0, 6)
+    margin = 0.25 * float(np.median(np.diff(grid_abs))) if grid_abs.size > 1 else _HALF_US
+    keep = grid_abs > t0 + margin
     if duration_s is not None:
-        keep &= grid_abs <= t0 + duration_s + 1e-7
+        keep &= grid_abs <= t0 + duration_s + margin
     grid_abs = grid_abs[keep]
     if grid_abs.size < 2:
         raise HostError("fewer than two telemetry samples inside the run")
@@ -133,10 +144,13 @@ class LogAnalysis:
     log: DecodedLog
 
 
-def analyze_log(path: Path, scenario: object, node_id: int, t0: float | None) -> LogAnalysis:
-    """Decode ``path``, rebuild the series from scenario time t0 on and compute the scenario's metrics.
+def analyze_log(path: Path, scenario: object, node_id: int, t0: float | None,
+                t0_after_first_frame_s: float | None = None) -> LogAnalysis:
+    """Decode ``path``, rebuild the series from scenario time zero on and compute the scenario's metrics.
 
-    ``scenario`` is a :class:`host.scenario.Scenario`; t0 None means the first telemetry frame.
+    ``scenario`` is a :class:`host.scenario.Scenario`. Scenario time zero is, in this order of
+    preference: ``t0_after_first_frame_s`` after the log's first frame (works for every format,
+    also those with relative times), the log stamp ``t0``, or the first telemetry frame.
     """
     from host.analysis.evaluate import evaluate
 
@@ -144,6 +158,11 @@ def analyze_log(path: Path, scenario: object, node_id: int, t0: float | None) ->
     if "TelemetrySpeed" not in log.times:
         raise HostError(f"{path}: no TelemetrySpeed frames of node {node_id} "
                         f"({log.frames} frames read, {log.other_nodes} of other nodes)")
-    start = float(log.times["TelemetrySpeed"][0]) if t0 is None else t0
+    if t0_after_first_frame_s is not None and log.first_timestamp is not None:
+        start = log.first_timestamp + t0_after_first_frame_s
+    elif t0 is not None:
+        start = t0
+    else:
+        start = float(log.times["TelemetrySpeed"][0])
     series = series_from_log(log, start, getattr(scenario, "duration_s", None))
     return LogAnalysis(series, evaluate(scenario, series), log)  # type: ignore[arg-type]

@@ -42,8 +42,10 @@ def _do_analyze(args: argparse.Namespace) -> int:
         raise HostError(f"no scenario for the metric windows: give --scenario (no {mp.name} next to the log)")
     sc = load_scenario(scenario_path)
     node_id = args.node_id or int(meta.get("node_id", 1))
-    t0 = args.t0 if args.t0 is not None else meta.get("t0")
-    result = analyze_log(args.log, sc, node_id, t0)
+    if args.t0 is not None:
+        result = analyze_log(args.log, sc, node_id, args.t0)
+    else:
+        result = analyze_log(args.log, sc, node_id, meta.get("t0"), meta.get("t0_after_first_frame_s"))
     controller = meta.get("controller", "unknown")
     out = args.out or args.log.parent
     write_series_csv(out / "analyzed_timeseries.csv", result.series)

@@ -93,7 +93,8 @@ def _do_run(args: argparse.Namespace) -> int:
                 sup.close()
                 sup.write_meta(sc, args.controller, t0, gains=args.gains, frames=sup.frames_logged,
                                complete=t0 is not None)
-    result = analyze_log(log_path, sc, args.node_id, t0)
+    offset = None if t0 is None or sup.first_stamp is None else round(t0 - sup.first_stamp, 6)
+    result = analyze_log(log_path, sc, args.node_id, t0, offset)
     write_series_csv(out / "timeseries.csv", result.series)
     plot_runs([(f"{args.controller} (CAN)", result.series)], out / "speed_iq.png",
               f"{sc.name}: {args.controller} over CAN")
