@@ -57,6 +57,17 @@ class SupervisorCfg:
         return 1e-3
 
 
+LOG_SUFFIXES = (".log", ".asc", ".blf")
+"""Log formats that python-can both writes and reads back, so ``analyze`` can use them."""
+
+
+def check_log_suffix(path: Path) -> None:
+    """HostError unless the log's suffix is one python-can writes and reads back."""
+    if path.suffix.lower() not in LOG_SUFFIXES:
+        raise HostError(f"{path}: log format {path.suffix or '(none)'!r} is not supported; use one of "
+                        f"{', '.join(LOG_SUFFIXES)}")
+
+
 def meta_path(log_path: Path) -> Path:
     """Sidecar file with the run's metadata, next to the log."""
     return log_path.with_name(log_path.name + ".meta.json")
@@ -83,6 +94,7 @@ class Supervisor:
         self.cfg = cfg or SupervisorCfg()
         self.codec = Codec(self.cfg.node_id)
         self.log_path = Path(log_path)
+        check_log_suffix(self.log_path)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"channel": log_channel} if self.log_path.suffix.lower() == ".log" else {}
         try:

@@ -342,11 +342,15 @@ class DriveNode:
         self._apply_power()
         ref, rate = self._slice_reference()
         started = self._clock()
+        start_tick = self.drive.ticks
         try:
             self.drive.run(self.cfg.slice_ticks, ref, rate, self._load_base)
         except SimulationDivergedError:
             self.drive.disable()
             self.drive.reset_plant()  # the emulated world restarts at rest; the fault tells the host
+            left = start_tick + self.cfg.slice_ticks - self.drive.ticks
+            if left > 0:
+                self.drive.run(left, 0.0)  # finish the slice with the bridge off: time stays on the grid
             if self.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
                 self._enter_fault(layout.FAULT_PLANT_DIVERGED)
         used = self._clock() - started

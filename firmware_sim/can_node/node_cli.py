@@ -53,7 +53,9 @@ def node_main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     if args.duration is not None:
-        threading.Timer(args.duration, stop.set).start()
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True  # a signal must still end the process before the duration is up
+        timer.start()
     try:
         node = DriveNode(bus, Drive(cfg=cfg, controller=args.controller), node_cfg)
         print(f"pmsm-drive: node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",

@@ -8,17 +8,21 @@ speed (a real drive); ``T_L`` is the bench's load torque, or zero without a benc
 
 from __future__ import annotations
 
+import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
+from can.io.blf import BLFParseError
 
 from firmware_sim.can_node.database import Codec, FrameError
 from host.errors import HostError
 
 _HALF_US = 0.5e-6
+_LOG_ERRORS: tuple[type[Exception], ...] = (ValueError, struct.error, BLFParseError, EOFError, UnicodeDecodeError)
+"""What python-can's readers raise on a corrupt or foreign file."""
 
 _FIELDS = {
     "TelemetrySpeed": ("Speed", "SpeedRef"),
@@ -53,8 +57,8 @@ def read_log(path: Path, node_id: int) -> DecodedLog:
     counts: dict[str, int] = defaultdict(int)
     try:
         reader = can.LogReader(str(path))
-    except ValueError as exc:
-        raise HostError(f"{path}: {exc}") from None
+    except (*_LOG_ERRORS, OSError) as exc:
+        raise HostError(f"{path}: cannot read the log: {exc}") from None
     try:
         for msg in reader:
             out.frames += 1
@@ -73,7 +77,7 @@ def read_log(path: Path, node_id: int) -> DecodedLog:
             if names:
                 stamps[decoded.name].append(msg.timestamp)
                 rows[decoded.name].append(tuple(float(decoded.signals[n]) for n in names))
-    except (ValueError, OSError) as exc:
+    except (*_LOG_ERRORS, OSError) as exc:
         raise HostError(f"{path}: cannot read the log: {exc}") from None
     finally:
         stop = getattr(reader, "stop", None)

@@ -30,6 +30,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do_analyze(args: argparse.Namespace) -> int:
+    if not args.log.is_file():
+        raise HostError(f"{args.log}: no such log file")
     meta: dict = {}
     mp = meta_path(args.log)
     if mp.is_file():

@@ -27,7 +27,7 @@ from host.report_text import metrics_table
 from host.scenario import Scenario, drive_overrides, load_scenario
 from host.series_io import write_series_csv
 from host.simulate import drive_cfg_for
-from host.supervisor import Supervisor, SupervisorCfg
+from host.supervisor import Supervisor, SupervisorCfg, check_log_suffix
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -74,6 +74,7 @@ def _do_run(args: argparse.Namespace) -> int:
         raise HostError(f"--node-id must be 1..31, got {args.node_id}")
     out = args.out or Path("out") / sc.name / f"{args.controller}-can"
     log_path = args.log or out / "run.log"
+    check_log_suffix(log_path)  # before the bus is opened and the run is played
     tick_hz = drive_cfg_for(sc, dict(args.settings)).tick_hz if args.interface is None else args.tick_hz
     cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=tick_hz)
     with ExitStack() as stack:
