@@ -51,10 +51,20 @@ def _after(t: Array, t_event: float | None, *signals: Array) -> tuple[Array, ...
     return (t[keep], *(s[keep] for s in signals))
 
 
-def _step(y: Array, y_initial: float | None, y_final: float | None) -> tuple[float, float, float]:
+def _step_response(t: Array, y: Array, y_initial: float | None, y_final: float | None,
+                   t_event: float | None) -> tuple[Array, Array, float, float, float] | None:
+    """(t, y) at or after t_event with the step levels (y0, y1, Δ = y1 − y0); None if empty or Δ = 0.
+
+    Levels default to the first and last sample of the selection.
+    """
+    t, y = _after(_arr(t), t_event, _arr(y))
+    if y.size == 0:
+        return None
     y0 = float(y[0]) if y_initial is None else float(y_initial)
     y1 = float(y[-1]) if y_final is None else float(y_final)
-    return y0, y1, y1 - y0
+    if y1 == y0:
+        return None
+    return t, y, y0, y1, y1 - y0
 
 
 def _first_reach(t: Array, u: Array, level: float) -> float | None:
@@ -93,12 +103,10 @@ def overshoot_pct(t: Array, y: Array, *, y_initial: float | None = None, y_final
     Δ = y_final − y_initial (default: first and last sample). Works for negative steps (a reversal
     from +250 to −250 rad/s has |Δ| = 500 rad/s). 0 if y never passes y_final; None if Δ = 0.
     """
-    t, y = _after(_arr(t), t_event, _arr(y))
-    if y.size == 0:
+    step = _step_response(t, y, y_initial, y_final, t_event)
+    if step is None:
         return None
-    _, y1, delta = _step(y, y_initial, y_final)
-    if delta == 0:
-        return None
+    t, y, _, y1, delta = step
     peak = float(np.max(np.sign(delta) * (y - y1)))
     return max(0.0, peak) / abs(delta) * 100.0
 
@@ -110,12 +118,10 @@ def rise_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_final: 
     Levels are y_initial + low·Δ and y_initial + high·Δ (signed Δ), crossings interpolated, samples
     at or after t_event. A first-order lag has τ·ln 9. None if Δ = 0 or 90 % is never reached.
     """
-    t, y = _after(_arr(t), t_event, _arr(y))
-    if y.size == 0:
+    step = _step_response(t, y, y_initial, y_final, t_event)
+    if step is None:
         return None
-    y0, _, delta = _step(y, y_initial, y_final)
-    if delta == 0:
-        return None
+    t, y, y0, _, delta = step
     u = (y - y0) / delta  # 0 at the start, 1 at the final value, whatever the sign of Δ
     t_lo, t_hi = _first_reach(t, u, low), _first_reach(t, u, high)
     if t_lo is None or t_hi is None:
@@ -131,12 +137,10 @@ def settling_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_fin
     (τ·ln 50 for 2 %). 0 if y is inside the band throughout; None if Δ = 0 or y is outside the band
     at the end of the window (it does not settle within the window).
     """
-    t, y = _after(_arr(t), t_event, _arr(y))
-    if y.size == 0:
+    step = _step_response(t, y, y_initial, y_final, t_event)
+    if step is None:
         return None
-    _, y1, delta = _step(y, y_initial, y_final)
-    if delta == 0:
-        return None
+    t, y, _, y1, delta = step
     t_in = _stays_within_from(t, y - y1, band_pct / 100.0 * abs(delta))
     if t_in is None:
         return None

@@ -5,14 +5,34 @@ exists: on a host with the vcan module loaded, or inside the throw-away VM of
 ``docker/vcan-vm.sh`` (``docker/with-vcan.sh`` picks whichever is available)::
 
     docker/with-vcan.sh .venv/bin/python -m pytest tests/vcan -q
+
+The integration suite's process plumbing (drives, candump captures, extra vcan
+lanes) is in ``vcan_support.py``; its session fixtures are here, and so is the
+end-of-session table of timings and figures.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from vcan_support import (
+    IN_VM,
+    PMSM_DRIVE,
+    PMSM_HOST,
+    SESSION_T0,
+    TIMINGS,
+    DrivePool,
+    Lanes,
+    ProcRegistry,
+    make_lanes,
+    record,
+    remove_lanes,
+)
 
 VCAN_CHANNEL = os.environ.get("PMSM_VCAN_CHANNEL", "vcan0")
 
@@ -43,3 +63,64 @@ def vcan_channel() -> str:
 def vcan_timeout() -> float:
     """Seconds to wait for a frame (``$PMSM_VCAN_TIMEOUT``, default 10)."""
     return VCAN_TIMEOUT_S
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Print the integration suite's timings and figures (shown even with -q and passing tests)."""
+    if not TIMINGS:
+        return
+    terminalreporter.section("vcan integration: timings and figures")
+    rows = [*TIMINGS, ("pytest session, wall (from conftest import)",
+                       f"{time.monotonic() - SESSION_T0:.1f} s{' inside the vcan VM' if IN_VM else ''}")]
+    width = max(len(label) for label, _ in rows)
+    for label, text in rows:
+        terminalreporter.write_line(f"{label:<{width}}  {text}")
+
+
+@pytest.fixture(scope="session")
+def lanes() -> Iterator[Lanes]:
+    """vcan interfaces for the roles of the integration suite (see vcan_support.make_lanes).
+
+    With separate lanes every drive starts at the beginning of the session; on one shared vcan0 the
+    drives use distinct node ids and the replay drive starts once the run's drive is gone.
+    """
+    if not vcan_available():
+        pytest.skip(NO_VCAN_REASON)
+    lanes = make_lanes(VCAN_CHANNEL)
+    record("lanes", ", ".join(f"{role}={getattr(lanes, role)}" for role in ("run", "replay", "watchdog", "cansend")))
+    try:
+        yield lanes
+    finally:
+        remove_lanes(lanes.created)
+
+
+@pytest.fixture(scope="session")
+def vcan_workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("vcan-integration")
+
+
+@pytest.fixture(scope="session")
+def proc_registry() -> Iterator[ProcRegistry]:
+    """Every background process of the suite; whatever still runs at the end is stopped, then killed."""
+    reg = ProcRegistry()
+    try:
+        yield reg
+    finally:
+        reg.stop_all()
+
+
+@pytest.fixture(scope="session")
+def drive_pool(lanes: Lanes, proc_registry: ProcRegistry, vcan_workdir: Path) -> Iterator[DrivePool]:
+    """Drives for the integration tests; all that can start now do, so their imports overlap."""
+    for tool in ("candump", "cansend", "canplayer"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"can-utils' {tool} is not installed")
+    if not PMSM_DRIVE.exists() or not PMSM_HOST.exists():
+        pytest.skip(f"{PMSM_DRIVE} / {PMSM_HOST} not installed (make: pip install -e .)")
+    pool = DrivePool(lanes, proc_registry, vcan_workdir)
+    try:
+        yield pool
+    finally:
+        for d in pool.drives.values():
+            if d.proc.running():
+                d.stop()
