@@ -57,6 +57,9 @@ class SupervisorCfg:
         return 1e-3
 
 
+_PROFILE_CHUNK = 10_000
+"""Slices of the profile evaluated at once (10 s at 1 ms)."""
+
 LOG_SUFFIXES = (".log", ".asc", ".blf")
 """Log formats that python-can both writes and reads back, so ``analyze`` can use them."""
 
@@ -271,8 +274,6 @@ class Supervisor:
     def play(self, sc: Scenario, progress: object | None = None) -> float:
         """Play the scenario's speed and bench profiles slice by slice; returns t0 (log time of t = 0)."""
         n = int(round(sc.duration_s / self.cfg.slice_s))
-        t = np.arange(n) * self.cfg.slice_s
-        ref, rate, load = scenario_inputs(sc, t)
         shifts = {int(round(s.t_s / self.cfg.slice_s)): s for s in sc.param_shifts}
         sine_k = int(round(sc.sine_load.t_s / self.cfg.slice_s)) if sc.sine_load is not None else -1
         t0 = self._stamp()
@@ -286,20 +287,24 @@ class Supervisor:
         amps = dict(sc.cogging.amplitudes_nm) if sc.cogging is not None else {}
         self.send("BenchCogging", Harmonic6Amp=amps.get(6, 0.0), Harmonic12Amp=amps.get(12, 0.0))
         for k in range(n):
-            setpoint = (round(float(ref[k]), 3), int(round(float(rate[k]))))
+            j = k % _PROFILE_CHUNK
+            if j == 0:  # the profile is evaluated a chunk at a time: memory stays flat on long runs
+                t = np.arange(k, min(n, k + _PROFILE_CHUNK)) * self.cfg.slice_s
+                ref, rate, load = scenario_inputs(sc, t)
+            setpoint = (round(float(ref[j]), 3), int(round(float(rate[j]))))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
                 last_setpoint, last_setpoint_k = setpoint, k
             if k - last_command_k >= per_command:
                 self.send("Command", Controlword=int(Controlword.ENABLE_OPERATION))
                 last_command_k = k
-            if load[k] != last_load or k == sine_k:
+            if load[j] != last_load or k == sine_k:
                 sine = sc.sine_load if sc.sine_load is not None and k >= sine_k else None
-                self.send("BenchLoad", LoadTorque=float(load[k]),
+                self.send("BenchLoad", LoadTorque=float(load[j]),
                           SineAmplitude=sine.amplitude_nm if sine else 0.0,
                           SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                           SinePhaseReset=int(k == sine_k))
-                last_load = load[k]
+                last_load = load[j]
             if k in shifts:
                 s = shifts[k]
                 self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f, JFactor=s.J, BFactor=s.B)
@@ -307,7 +312,7 @@ class Supervisor:
             if progress is not None:
                 progress.update(1)  # type: ignore[attr-defined]
             if self.state is not None and self.state != State.OPERATION_ENABLED:
-                raise HostError(f"the drive left operation enabled at t = {t[k]:.3f} s: {self._state_text()}")
+                raise HostError(f"the drive left operation enabled at t = {t[j]:.3f} s: {self._state_text()}")
         return t0
 
     def bring_down(self) -> None:

@@ -353,15 +353,17 @@ class DriveNode:
                 self.drive.run(left, 0.0)  # finish the slice with the bridge off: time stays on the grid
             if self.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
                 self._enter_fault(layout.FAULT_PLANT_DIVERGED)
-        used = self._clock() - started
-        self._slice_wall_s.append(used)
-        if used > self.slice_s:
-            self.overruns += 1
         self._supervise()
         self._slices += 1
         for name, period in self._cyclic:
             if self._slices % period == 0:
                 self._send_cyclic(name)
+        # the whole slice's work (ticks, supervision, telemetry) counts against its budget; McuStatus
+        # reports it from the next slice on
+        used = self._clock() - started
+        self._slice_wall_s.append(used)
+        if used > self.slice_s:
+            self.overruns += 1
 
     def shutdown(self) -> None:
         """Open the bridge and announce it (on exit of the process)."""
@@ -386,7 +388,10 @@ class DriveNode:
         self._send_cyclic("Heartbeat")
 
     def mcu_load(self) -> tuple[float, float]:
-        """(share of the slice budget used (%), p99 tick time (µs)) over the last 100 slices."""
+        """(share of the slice budget used (%), p99 time per tick (µs)) over the last 100 slices.
+
+        A slice's time includes its supervision and telemetry, so this is the MCU's whole load.
+        """
         if not self._slice_wall_s:
             return 0.0, 0.0
         used = np.asarray(self._slice_wall_s)
