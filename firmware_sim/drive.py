@@ -6,7 +6,7 @@ offline simulator set references, loads and enable flags on it and call :meth:`D
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -127,7 +127,7 @@ class Drive:
 
     def set_controller(self, name: str, gains: str | None = None) -> PiPars | SmcPars:
         """Select a speed controller by name (and optionally a PTASMSC gain source); resets its state."""
-        cfg = self.cfg if gains is None else _replace_cfg(self.cfg, gains=gains)
+        cfg = self.cfg if gains is None else replace(self.cfg, gains=gains)
         pars = speed_controller(name, self.motor_est or self.motor, cfg)
         fp = self.fw_params[0]
         if isinstance(pars, PiPars):
@@ -256,8 +256,3 @@ def _per_tick(value: float | np.ndarray, n: int) -> np.ndarray:
         raise ConfigError(f"per-tick input must have shape ({n},), got {arr.shape}")
     return arr
 
-
-def _replace_cfg(cfg: DriveCfg, **changes: object) -> DriveCfg:
-    from dataclasses import replace
-
-    return replace(cfg, **changes)  # type: ignore[arg-type]
