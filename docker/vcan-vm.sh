@@ -469,6 +469,9 @@ trap 'log "terminated"; exit 143' TERM
         [[ -n ${!var+set} ]] && printf 'export %s=%q\n' "$var" "${!var}"
     done
     printf 'export PMSM_IN_VCAN_VM=1\n'
+    # the guest's /tmp is the host's over 9p, which cannot truncate deleted open files (pytest's
+    # output capture does that): temporary files go to the guest's own tmpfs
+    printf 'export TMPDIR=/dev/shm\n'
     printf 'cd -- %q || { echo "vcan-vm: cannot cd to %q in the VM" >&2; exit 125; }\n' "$PWD" "$PWD"
     printf 'exec'
     printf ' %q' "$@"

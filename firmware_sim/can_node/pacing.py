@@ -49,10 +49,14 @@ def serve(node: DriveNode, pacing: PacingCfg, stop: threading.Event) -> None:
 
 def _serve_lockstep(node: DriveNode, pacing: PacingCfg, stop: threading.Event) -> None:
     last_sync = last_beat = time.monotonic()
+    powered = False
     while not stop.is_set():
         msg = node.bus.recv(timeout=pacing.idle_heartbeat_s)
         now = time.monotonic()
         decoded = node.receive(msg) if msg is not None else None
+        if node.state in POWERED and not powered:
+            last_sync = now  # the stall timer starts when the bridge comes on, not at the last SYNC
+        powered = node.state in POWERED
         if decoded is not None and decoded.name == "BenchSync":
             ticks = int(decoded.signals["Ticks"])
             while ticks >= node.cfg.slice_ticks:

@@ -81,15 +81,22 @@ def _do_run(args: argparse.Namespace) -> int:
         bus, channel = _open_bus(args, sc, stack)
         sup = Supervisor(bus, log_path, cfg, log_channel=channel)
         t0 = None
+        failed = True
         try:
             sup.bring_up(args.controller, args.gains)
             slices = int(round(sc.duration_s / cfg.slice_s))
             with tqdm(total=slices, desc=f"{sc.name} {args.controller}", unit="ms", disable=None,
                       file=sys.stderr, leave=False) as bar:
                 t0 = sup.play(sc, progress=bar)
+            failed = False
         finally:
             try:
                 sup.bring_down()
+            except HostError as exc:
+                if not failed:
+                    raise
+                # the run already failed: report that error, not the one of bringing the drive down
+                print(f"warning: could not bring the drive down: {exc}", file=sys.stderr)
             finally:
                 sup.close()
                 sup.write_meta(sc, args.controller, t0, gains=args.gains, frames=sup.frames_logged,

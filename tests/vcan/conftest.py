@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -64,25 +63,6 @@ def vcan_channel() -> str:
 def vcan_timeout() -> float:
     """Seconds to wait for a frame (``$PMSM_VCAN_TIMEOUT``, default 10)."""
     return VCAN_TIMEOUT_S
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    """Inside the vcan VM: move pytest's capture files from /tmp (the host's, over 9p) to tmpfs.
-
-    pytest captures test output in unlinked temporary files; on the VM's 9p /tmp (cache=none) their
-    truncation fails with ENOENT, so any test that prints anything (and every failure report with
-    captured output) errors with "FileNotFoundError: [Errno 2] No such file or directory". Restart the
-    global capture with its files on /dev/shm, leaving it suspended as pytest does after loading
-    conftests. (The proper fix belongs in docker/vcan-vm.sh: TMPDIR=/dev/shm for the command.)
-    """
-    if not IN_VM or not Path("/dev/shm").is_dir() or os.environ.get("TMPDIR"):
-        return
-    tempfile.tempdir = "/dev/shm"
-    capman = config.pluginmanager.getplugin("capturemanager")
-    if capman is not None and capman.is_globally_capturing():
-        capman.stop_global_capturing()
-        capman.start_global_capturing()
-        capman.suspend_global_capture()
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:

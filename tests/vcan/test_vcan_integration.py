@@ -7,8 +7,9 @@ Skipped (with the reason) unless ``vcan0`` exists; see conftest.py. Run it as CI
 What is checked
 ---------------
 1. ``pmsm-drive --pacing lockstep`` + ``pmsm-host run scenarios/case2_step.toml --interface socketcan
-   --pacing lockstep``: the drive's frames are bit-identical to those of the embedded default run
-   (``pmsm-host run`` with no interface, in the same session), and so are the metrics.
+   --pacing lockstep``: every frame (but the wall-clock ones) is bit-identical to those of the embedded
+   default run (``pmsm-host run scenarios/case2_step.toml --json``, run in the same session), and so
+   are the metrics.
 2. Watchdog, realtime pacing: a host process (a bash script of ``cansend`` calls) enables the drive and
    feeds setpoints and is SIGKILLed; the trip is measured in drive time, to the slice. Lockstep: the
    stall trip (host silent for 1 s of wall time while powered), in wall time.
@@ -17,20 +18,13 @@ What is checked
    the CiA 402 states and set a speed that the telemetry shows; ``canplayer`` replays the host-sent
    frames of the run's log into a fresh lockstep drive, which answers with the same telemetry.
 
-Why the lockstep drives are warmed up: the first slice of a fresh ``pmsm-drive`` loads the compiled
-numba tick (~10 s in the VM, ~1 min on a cold cache) while ``pmsm-host`` waits only 2 s for a SYNC
-answer; the suite sends each lockstep drive one BenchSync (10 slices, bridge off) first. The
-drive then runs exactly 10 ms of drive time ahead of the embedded run, which the test checks.
-
 The slow parts run in the background from the start of the session (the VM runs Python ~16x and
-imports ~60x slower than the host): the drives' imports and the whole vcan run, while the realtime
-tests run in the foreground on their own vcan lane.
+imports ~60x slower than the host): the drives' imports, the embedded run and the whole vcan run.
+The realtime tests come last, when nothing else of the suite runs, on their own vcan lane.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import itertools
 import json
 import os
@@ -54,8 +48,6 @@ from vcan_support import (
     SLOW,
     START_TIMEOUT_S,
     VCAN_CHANNEL,
-    WARM_SEQUENCE,
-    WARM_TICKS,
     WATCHDOG_MS,
     WATCHDOG_TIME_SCALE,
     BusFrame,
@@ -83,10 +75,9 @@ pytestmark = [
 CASE2 = REPO / "scenarios" / "case2_step.toml"
 RUN_TIMEOUT_S = 900.0 if IN_VM else 300.0
 
-NOT_REPEATED = {"McuStatus", "Heartbeat", "TelemetryTime", "BenchSyncDone"}
-"""A lockstep run repeats all its frames exactly but these: McuStatus (wall-clock load), Heartbeat (a node
-also beats when its host is idle for 0.1 s of wall time); the drive-time stamps (TelemetryTime,
-BenchSyncDone) are compared separately, as the warm-up SYNC shifts them by exactly 10 ms."""
+NOT_REPEATED = {"McuStatus", "Heartbeat"}
+"""A lockstep run repeats all its frames exactly but these two: McuStatus (wall-clock load figures) and
+Heartbeat (a node also beats when its host is idle for 0.1 s of wall time)."""
 TELEMETRY = ("TelemetrySpeed", "TelemetryCurrent", "BenchStatus")
 RX_COUNTERS = ("RxCrcErrors", "RxCounterErrors", "RxLengthErrors", "RxRangeErrors", "RxUnknownFrames")
 
@@ -213,53 +204,50 @@ class RunResult:
 
 
 class RunJob:
-    """Drive (lockstep, vcan0) + candump + ``pmsm-host run``; meanwhile the embedded default run.
+    """The embedded default run, and drive (lockstep, vcan0) + candump + ``pmsm-host run`` over vcan.
 
-    Scheduling for the VM's two slow CPUs: the embedded run (this process) goes while the drives
-    import; ``pmsm-host`` starts as soon as its drive is warm; once the host is on the bus (its imports
-    done, the run under way: lockstep keeps about one CPU busy) the processes needed later start,
-    cantools' decoder and, on its own lane, the replay drive. The run's drive stays up for the stall
-    tests.
+    Scheduling for the VM's two slow CPUs: the embedded run's process starts with the drives;
+    ``pmsm-host`` starts as soon as its drive is ready; once it is on the bus (its imports done, the run
+    under way: lockstep keeps about one CPU busy) the processes needed later start: cantools' decoder
+    and, on lanes of their own, the replay and realtime drives. The run's drive stays up for the
+    stall tests.
     """
 
     def __init__(self, pool: DrivePool, registry: ProcRegistry, work: Path) -> None:
         self.pool, self.registry, self.work = pool, registry, work
         self.decoder: Proc | None = None
         self._result: RunResult | None = None
-        self._errors: list[BaseException] = []
-        self._embedded: tuple[dict, Path, float] | None = None
-        self._emb_thread = threading.Thread(target=self._catch, args=(self._run_embedded,), daemon=True,
-                                            name="vcan-embedded-run")
-        self._thread = threading.Thread(target=self._catch, args=(self._run,), daemon=True, name="vcan-run-job")
-        self._emb_thread.start()
+        self._error: BaseException | None = None
+        emb = work / "emb"
+        emb.mkdir(exist_ok=True)
+        self.emb_log = emb / "run.log"
+        self.embedded = registry.add(Proc("host-embedded", [
+            PMSM_HOST, "run", CASE2, "--json", "--log", self.emb_log, "--out", emb], work))
+        self._thread = threading.Thread(target=self._catch, daemon=True, name="vcan-run-job")
         self._thread.start()
 
     def result(self) -> RunResult:
         self._thread.join(timeout=RUN_TIMEOUT_S + START_TIMEOUT_S)
         if self._thread.is_alive():
             pytest.fail("the background vcan run did not finish")
-        if self._errors:
-            raise self._errors[0]
+        if self._error is not None:
+            raise self._error
         assert self._result is not None
         return self._result
 
     def join(self, timeout: float) -> None:
         self._thread.join(timeout=timeout)
 
-    def _catch(self, fn: Callable[[], None]) -> None:
+    def _catch(self) -> None:
         try:
-            fn()
+            self._result = self._run()
         except BaseException as exc:  # re-raised in the test thread
-            self._errors.append(exc)
+            self._error = exc
 
-    def _run_embedded(self) -> None:
-        self._embedded = run_embedded(self.work / "emb")
-
-    def _run(self) -> None:
+    def _run(self) -> RunResult:
         t0 = time.monotonic()
         drive = self.pool.get("run")
         record("drive 'run': process start to banner (imports, numba tick)", float(drive.ready_s or 0.0))
-        record("drive 'run': warm-up SYNC answered", float(drive.warm_s or 0.0))
         channel = drive.spec.channel
         vout = self.work / "vcan"
         vout.mkdir(exist_ok=True)
@@ -271,51 +259,28 @@ class RunJob:
             param_request = Codec(1).frame_id("ParamRequest")
             first = capture.wait_for(lambda f: f.can_id == param_request or not host.running(), RUN_TIMEOUT_S,
                                      raise_on_timeout=False)
-            record("pmsm-host run: process start to its first frame (imports)", host.elapsed())
+            record("pmsm-host run (vcan): process start to its first frame (imports)", host.elapsed())
             if first is not None:
                 self.decoder = self.registry.add(Proc("cantools-decode", [
                     PYTHON, "-m", "cantools", "decode", "-m", "0x41F", REPO / "dbc" / "drive.dbc"], self.work,
                     stdin=subprocess.PIPE))
                 if self.pool.lanes.separate:
                     self.pool.start("replay")
+                    self.pool.start("watchdog")
             host_rc = host.wait(timeout=RUN_TIMEOUT_S)
         finally:
             if host.running():
                 host.stop(signal.SIGTERM)
             time.sleep(0.2)
             capture.stop()
-        record("pmsm-host run over vcan: the whole process", host.elapsed())
-        self._emb_thread.join(timeout=RUN_TIMEOUT_S)
-        if self._embedded is None:
-            raise RuntimeError("the embedded run did not finish") if not self._errors else self._errors[0]
-        emb_payload, emb_log, emb_wall = self._embedded
+        record("pmsm-host run (vcan): the whole process", host.elapsed())
+        emb_rc = self.embedded.wait(timeout=RUN_TIMEOUT_S)
+        record("pmsm-host run (embedded default): the whole process", self.embedded.elapsed())
+        assert emb_rc == 0, f"the embedded pmsm-host run failed ({emb_rc}): {self.embedded.stderr()[-3000:]}"
         record("vcan run job: drive start to host exit", time.monotonic() - t0)
-        self._result = RunResult(host_rc, host.stdout(), host.stderr(), host.elapsed(), vout / "run.log",
-                                 capture.path, capture.rc, emb_payload, emb_log, emb_wall)
-
-
-def run_embedded(out: Path) -> tuple[dict, Path, float]:
-    """``pmsm-host run scenarios/case2_step.toml --json``: the embedded default, through its entry point.
-
-    In this process, whose numba tick is loaded first: as a separate process in the VM, the embedded
-    drive thread's first slice takes longer than the host's 2 s SYNC timeout (see the report).
-    Its JSON line is kept off stdout (nothing may print in the VM, see conftest.py); the same payload
-    is in metrics.json.
-    """
-    from firmware_sim.drive import Drive
-    from host.cli.main import main as host_main
-
-    t = time.monotonic()
-    Drive().run(1)
-    record("embedded: numba tick load in the pytest process", time.monotonic() - t)
-    t = time.monotonic()
-    sink = io.StringIO()
-    with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-        rc = host_main(["run", str(CASE2), "--json", "--log", str(out / "run.log"), "--out", str(out)])
-    wall = time.monotonic() - t
-    record("embedded default run (pmsm-host run, no interface), in-process", wall)
-    assert rc == 0, f"embedded pmsm-host run failed: {sink.getvalue()[-2000:]}"
-    return json.loads((out / "metrics.json").read_text()), out / "run.log", wall
+        return RunResult(host_rc, host.stdout(), host.stderr(), host.elapsed(), vout / "run.log", capture.path,
+                         capture.rc, json.loads(self.embedded.stdout().strip().splitlines()[-1]), self.emb_log,
+                         self.embedded.elapsed())
 
 
 @dataclass
@@ -332,192 +297,6 @@ def integration(drive_pool: DrivePool, proc_registry: ProcRegistry, vcan_workdir
     job = RunJob(drive_pool, proc_registry, vcan_workdir)
     yield Integration(drive_pool, proc_registry, vcan_workdir, job)
     job.join(timeout=5)
-
-
-# =================================================================================================
-# realtime drive: cansend bring-up and setpoints from a host script, which is then killed (watchdog)
-# =================================================================================================
-WD_SPEED = 100.0
-WD_FEED_SLEEP_S = 0.1
-"""Wall seconds between the host script's cansend setpoints (plus the cansend process itself, 0.05-0.5 s
-in the VM): well inside the watchdog's 100 ms of drive time = 2 s of wall time at the VM's time scale."""
-
-HOST_SCRIPT = r"""#!/bin/bash
-# A minimal host made of can-utils: CiA 402 bring-up, then a SpeedSetpoint every ~0.1 s, forever.
-# The frames were built with the DBC codec (E2E CRC, counter 0..14 advancing, so the 15 setpoints
-# cycle seamlessly).
-set -u
-CH=$1
-cansend "$CH" "$2"; echo "Shutdown"; sleep 0.05
-cansend "$CH" "$3"; echo "SwitchOn"; sleep 0.05
-cansend "$CH" "$4"; echo "EnableOperation"
-shift 4
-SP=("$@")
-i=0
-while :; do
-    cansend "$CH" "${SP[$((i % ${#SP[@]}))]}"
-    echo "fed $i"
-    i=$((i + 1))
-    sleep @SLEEP@
-done
-"""
-
-
-@dataclass
-class RealtimeRun:
-    channel: str
-    node: int
-    bring_up: list[tuple[str, str]]
-    feeds: list[str]
-    frames: list[tuple[BusFrame, str, dict]]
-    t_kill: float
-    t_enabled: float
-    t_stopped: float
-    host_rc: int
-
-
-@pytest.fixture(scope="session")
-def realtime_run(integration: Integration) -> RealtimeRun:
-    """The realtime drive under a cansend host script: enabled, at speed, then the script is killed."""
-    drive = integration.pool.get("watchdog")  # realtime, already running slices
-    record("drive 'watchdog' (realtime): process start to banner (imports)", float(drive.ready_s or 0.0))
-    ch, node = drive.spec.channel, drive.spec.node_id
-    codec = Codec(node)
-    work = integration.work
-    ids = {name: codec.frame_id(name) for name in ("Heartbeat", "TelemetrySpeed", "Emergency", "McuStatus")}
-    sender = Sender(node)
-    bring_up = [(what, Sender.cansend_text(sender.encode("Command", Controlword=int(cw)))) for what, cw in
-                (("Shutdown", Controlword.SHUTDOWN), ("SwitchOn", Controlword.SWITCH_ON),
-                 ("EnableOperation", Controlword.ENABLE_OPERATION))]
-    feeds = [Sender.cansend_text(sender.encode("SpeedSetpoint", SpeedRef=WD_SPEED, AccelFeedForward=0))
-             for _ in range(15)]
-    script = work / "cansend_host.sh"
-    script.write_text(HOST_SCRIPT.replace("@SLEEP@", f"{WD_FEED_SLEEP_S:g}"))
-    script.chmod(0o755)
-
-    def beat_state(st: int) -> Callable[[BusFrame], bool]:
-        return lambda f: f.can_id == ids["Heartbeat"] and decode(codec, f).signals["State"] == st
-
-    cap = Capture(integration.registry, ch, work / "realtime_capture.log", filters=[node_filter(node)]).start()
-    # a McuStatus (every 100 slices) before the host starts: the LateSlices baseline
-    cap.wait_for(lambda f: f.can_id == ids["McuStatus"], timeout=0.1 / WATCHDOG_TIME_SCALE * 2 + 30 * SLOW)
-    host = integration.registry.add(Proc("host-cansend", ["bash", script, ch, *(t for _, t in bring_up), *feeds],
-                                         work))
-    try:
-        enabled = cap.wait_for(beat_state(State.OPERATION_ENABLED), timeout=60 * SLOW)
-        at_speed = cap.wait_for(lambda f: f.t > enabled.t and f.can_id == ids["TelemetrySpeed"]
-                                and decode(codec, f).signals["Speed"] >= WD_SPEED - 0.5, timeout=60 * SLOW)
-        # feed a while at speed (20 ms of drive time and at least 5 more setpoints), then kill the host
-        settle = at_speed.t + 0.02 / WATCHDOG_TIME_SCALE
-        fed = host.stdout().count("fed ")
-        deadline = time.monotonic() + 60 * SLOW
-        while (time.time() < settle or host.stdout().count("fed ") < fed + 5) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert host.running(), f"the cansend host script stopped: {host.stderr()}"
-        assert not [f for f in cap.poll() + cap.frames if f.can_id == ids["Emergency"]], \
-            "the drive tripped while its host was still feeding it"
-        t_kill = time.time()
-        os.killpg(host.pid, signal.SIGKILL)  # the script and a cansend it may be running: its own group
-        host_rc = host.wait(timeout=30)
-        cap.wait_for(lambda f: f.can_id == ids["Emergency"], timeout=3 * WATCHDOG_MS / 1e3 / WATCHDOG_TIME_SCALE
-                     + 30 * SLOW)
-        stopped = cap.wait_for(beat_state(State.FAULT), timeout=60 * SLOW)
-        # one McuStatus after the stop, for the LateSlices count over the whole window
-        cap.wait_for(lambda f: f.can_id == ids["McuStatus"] and f.t > stopped.t,
-                     timeout=0.1 / WATCHDOG_TIME_SCALE * 2 + 30 * SLOW)
-    finally:
-        if host.running():
-            os.killpg(host.pid, signal.SIGKILL)
-            host.wait(timeout=30)
-        frames = cap.stop()
-        drive.stop()
-    return RealtimeRun(ch, node, bring_up, feeds, named(codec, frames), t_kill, enabled.t, stopped.t, host_rc)
-
-
-def test_cansend_frames_from_the_dbc_enable_a_realtime_drive_and_set_its_speed(realtime_run: RealtimeRun) -> None:
-    r = realtime_run
-    frames = r.frames
-    i_trip = next(i for i, (_, n, _) in enumerate(frames) if n == "Emergency")
-    before = frames[:i_trip]
-    # the frames on the bus are the ones cansend was given (built with the DBC codec: CRC, counter)
-    on_bus = [Sender.cansend_text(can.Message(arbitration_id=f.can_id, data=f.data))
-              for f, n, _ in before if n in ("Command", "SpeedSetpoint")]
-    assert on_bus[:3] == [t for _, t in r.bring_up]
-    assert on_bus[3:18] == r.feeds[: len(on_bus[3:18])] and len(on_bus) >= 3 + 5
-    # the drive walked the CiA 402 states on the three commands (a heartbeat on each change)
-    states = [int(s["State"]) for _, n, s in before if n == "Heartbeat"]
-    walk = [st for i, st in enumerate(states) if i == 0 or st != states[i - 1]]
-    assert walk == [State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON, State.SWITCHED_ON,
-                    State.OPERATION_ENABLED], walk
-    # and found nothing wrong in any frame: the heartbeat sent at the trip counts them all
-    trip_beat = next(s for _, n, s in frames[i_trip:] if n == "Heartbeat")
-    assert {k: trip_beat[k] for k in RX_COUNTERS} == dict.fromkeys(RX_COUNTERS, 0)
-    # telemetry: the reference as sent, the speed there and settled while the host fed it
-    speed = [s for f, n, s in before if n == "TelemetrySpeed" and f.t > r.t_enabled]
-    assert speed[-1]["SpeedRef"] == pytest.approx(WD_SPEED, abs=1e-6)
-    tail = np.array([s["Speed"] for s in speed[-20:]])
-    assert np.all(np.abs(tail - WD_SPEED) < 0.5), tail
-    record("cansend host: speed before the kill (last 20 slices)",
-           f"{tail.min():.3f}..{tail.max():.3f} rad/s (ref {WD_SPEED:g})", "")
-
-
-def test_watchdog_stops_the_drive_after_its_host_is_killed(realtime_run: RealtimeRun) -> None:
-    r = realtime_run
-    nf = r.frames
-    assert r.host_rc == -signal.SIGKILL
-    times = slice_times(nf)
-    # the last frame that fed the watchdog (SpeedSetpoint or Command) on the bus
-    i_feed = max(i for i, (_, n, _) in enumerate(nf) if n in ("SpeedSetpoint", "Command"))
-    feed_f = nf[i_feed][0]
-    assert feed_f.t <= r.t_kill + 0.05
-    # drive time of the last slice whose telemetry was on the bus before it: the node took the frame
-    # at the end of that slice or (it arrived while the next slice ran) at the end of the next one
-    t_before = max(times[i] for i in times if i < i_feed)
-    i_emcy = next(i for i, (_, n, _) in enumerate(nf) if n == "Emergency")
-    emcy_f, _, emcy = nf[i_emcy]
-    assert (int(emcy["FaultCode"]), int(emcy["ErrorCode"])) == (layout.FAULT_COMMAND_TIMEOUT, 0x8130)
-    # the trip is raised in the supervision after a slice, before that slice's telemetry goes out
-    t_trip = times[min(i for i in times if i > i_emcy)]
-    beat = next(s for _, n, s in nf[i_emcy:] if n == "Heartbeat")
-    assert (int(beat["State"]), int(beat["FaultCode"])) == (State.FAULT_REACTION_ACTIVE,
-                                                            layout.FAULT_COMMAND_TIMEOUT)
-    i_stop = next(i for i, (_, n, s) in enumerate(nf) if i > i_emcy and n == "Heartbeat"
-                  and int(s["State"]) == State.FAULT)
-    t_stop = times[min(i for i in times if i > i_stop)]  # as the trip: that slice's telemetry follows
-    speed_at_feed = [s["Speed"] for i, (_, n, s) in enumerate(nf) if n == "TelemetrySpeed" and i < i_feed][-1]
-    speed_at_stop = next(s["Speed"] for i, (_, n, s) in enumerate(nf) if n == "TelemetrySpeed" and i > i_stop)
-
-    expiry_ms = (t_trip - t_before) * 1e3
-    stop_ms = (t_stop - t_trip) * 1e3
-    wall_feed_to_trip = emcy_f.t - feed_f.t
-    record("watchdog: configured timeout, time scale", f"{WATCHDOG_MS:g} ms of drive time, {WATCHDOG_TIME_SCALE:g}")
-    record("watchdog: last feed -> CommandTimeout trip (drive time)", f"{expiry_ms:.1f} ms")
-    record("watchdog: Emergency.DriveTimeMs - trip slice", f"{emcy['DriveTimeMs'] - t_trip * 1e3:+.0f} ms")
-    record("watchdog: trip -> standstill, bridge open (drive time)",
-           f"{stop_ms:.1f} ms from {speed_at_feed:.2f} rad/s (then {speed_at_stop:.3f} rad/s)")
-    record("watchdog: last feed -> Emergency / kill -> Emergency (wall)",
-           f"{wall_feed_to_trip:.3f} s / {emcy_f.t - r.t_kill:.3f} s")
-
-    # expiry: more than the timeout (the check is strict), at most two slices more: one because it is
-    # checked after each slice, one for a frame taken at the end of the slice running when it came
-    assert WATCHDOG_MS < expiry_ms <= WATCHDOG_MS + 2.0 + 1e-6, expiry_ms
-    # the Emergency's own stamp: the trip slice (HEAD's int() truncation may give 1 ms less)
-    assert -1 <= emcy["DriveTimeMs"] - round(t_trip * 1e3) <= 0
-    # the watchdog counts drive time, not wall time: the trip took (timeout / time scale) of wall time
-    assert wall_feed_to_trip >= 0.9 * (WATCHDOG_MS - 1.0) / 1e3 / WATCHDOG_TIME_SCALE, wall_feed_to_trip
-    # fault reaction: the quick-stop ramp (2000 rad/s^2) to standstill, then the bridge opens
-    ramp_ms = abs(speed_at_feed) / 2000.0 * 1e3
-    assert ramp_ms - 1.0 <= stop_ms <= ramp_ms + 20.0, (stop_ms, ramp_ms)
-    assert abs(speed_at_stop) < 1.0
-    # the drive kept up with the wall clock over the whole window (realtime pacing)
-    mcu = [(f.t, s) for f, n, s in nf if n == "McuStatus"]
-    before = [s for t, s in mcu if t < r.t_enabled]
-    after = [s for t, s in mcu if t > r.t_stopped]
-    assert before and after
-    late = after[0]["LateSlices"] - before[-1]["LateSlices"]
-    slices = round((t_stop - min(times.values())) * 1e3)
-    record("realtime drive: late slices in the window (McuStatus.LateSlices)", f"{late} of {slices}")
-    assert late <= max(2, 0.02 * slices), late
 
 
 # =================================================================================================
@@ -550,14 +329,8 @@ def test_lockstep_run_over_vcan_matches_the_embedded_default(integration: Integr
     for rx in (False, True):
         assert [x for x in v_rep if x[2] == rx] == [x for x in e_rep if x[2] == rx], \
             "the drive's frames differ" if rx else "the host's frames differ"
-    # ... and the drive-time stamps run exactly the warm-up SYNC (10 ms) ahead
-    for name in ("TelemetryTime", "BenchSyncDone"):
-        v = [s["DriveTimeUs"] for n, _, s in v_frames if n == name]
-        e = [s["DriveTimeUs"] for n, _, s in e_frames if n == name]
-        assert len(v) == len(e) > 50, name
-        assert set(np.subtract(v, e)) == {WARM_TICKS * 100}, name
-    assert [s["Sequence"] for n, _, s in v_frames if n == "BenchSyncDone"] == \
-        [s["Sequence"] for n, _, s in e_frames if n == "BenchSyncDone"]
+    # (the drive-time stamps included: both drives started at drive time 0)
+    assert sum(1 for n, _, _ in v_frames if n == "TelemetryTime") > 50
     record("lockstep run: frames compared bit for bit (vcan = embedded)", f"{len(v_rep)}", "")
 
     # (b) metrics on the drive-time grid: the same arrays, hence the same numbers (tolerance 1e-12
@@ -754,9 +527,6 @@ def test_lockstep_drive_trips_when_its_host_falls_silent_for_1_s_wall(stall_run:
     assert from_done <= STALL_S + IDLE_BEAT_S + margin, from_done
 
 
-@pytest.mark.xfail(strict=True, reason="BUG firmware_sim/can_node/pacing.py _serve_lockstep: the stall timer "
-                   "runs from the last BenchSync, not from power-on, so a drive idle for > 1 s trips "
-                   "CommandTimeout ~0.1 s after EnableOperation unless a SYNC follows within 0.1 s")
 def test_lockstep_stall_timer_gives_the_host_1_s_from_power_on(stall_run: StallRun) -> None:
     enables = [f for f, n, s in stall_run.frames if n == "Command"
                and int(s["Controlword"]) == int(Controlword.ENABLE_OPERATION)]
@@ -784,8 +554,7 @@ def test_canplayer_replays_the_host_frames_into_a_fresh_drive(integration: Integ
     if not pool.lanes.separate and (run := pool.drives.get("run")) is not None and run.proc.running():
         run.stop()  # a shared vcan0: the fresh drive takes node 1 over
     drive = pool.get("replay")
-    record("drive 'replay': process start to banner, warm-up slice",
-           f"{drive.ready_s:.1f} s, {drive.warm_s:.1f} s")
+    record("drive 'replay': process start to banner (imports, numba tick)", float(drive.ready_s or 0.0))
     work = integration.work
     original = read_candump(res.vcan_log)
     channels = {f.channel for f in original}
@@ -821,15 +590,15 @@ def test_canplayer_replays_the_host_frames_into_a_fresh_drive(integration: Integ
     record("canplayer replay until the drive answered the last SYNC (wall)", time.monotonic() - t)
     replayed = named(codec, frames)
     # no host frame lost on the way: an answer to every replayed SYNC, no receive error
-    done = [int(s["Sequence"]) for _, n, s in replayed if n == "BenchSyncDone" and s["Sequence"] != WARM_SEQUENCE]
+    done = [int(s["Sequence"]) for _, n, s in replayed if n == "BenchSyncDone"]
     assert done == syncs
     beat = [s for _, n, s in replayed if n == "Heartbeat"][-1]
     assert {k: beat[k] for k in RX_COUNTERS} == dict.fromkeys(RX_COUNTERS, 0)
-    # the fresh drive answered with the original run's telemetry, bit for bit
+    # the fresh drive answered as the original one did, bit for bit: every frame but the wall-clock ones
     orig = [(f.can_id, f.data) for f in original if f.flag == "R" and (d := decode(codec, f)) is not None
-            and d.name in TELEMETRY]
-    again = [(f.can_id, f.data) for f, n, _ in replayed if n in TELEMETRY]
-    assert len(orig) > 1800
+            and d.name not in NOT_REPEATED]
+    again = [(f.can_id, f.data) for f, n, _ in replayed if n not in NOT_REPEATED and f.can_id not in ids]
+    assert len(orig) > 2500
     assert again == orig
     speed_o = [decode(codec, f).signals for f in original
                if f.can_id == codec.frame_id("TelemetrySpeed") and f.flag == "R"]
@@ -841,3 +610,215 @@ def test_canplayer_replays_the_host_frames_into_a_fresh_drive(integration: Integ
     assert os_r == pytest.approx(os_o, abs=1e-9)
     record("canplayer replay: final speed; overshoot replay / original",
            f"{final:.3f} rad/s; {os_r:.3f} % / {os_o:.3f} %")
+
+
+# =================================================================================================
+# realtime drive: cansend bring-up and setpoints from a host script, which is then killed (watchdog)
+# =================================================================================================
+WD_SPEED = 100.0
+WD_FEED_SLEEP_S = 0.1
+"""Wall seconds between the host script's cansend setpoints (plus the cansend process itself, 0.05-0.5 s
+in the VM): well inside the watchdog's 100 ms of drive time = 5 s of wall time at the VM's time scale."""
+
+HOST_SCRIPT = r"""#!/bin/bash
+# A minimal host made of can-utils: CiA 402 bring-up, then a SpeedSetpoint every ~0.1 s, forever.
+# The frames were built with the DBC codec (E2E CRC, counter 0..14 advancing, so the 15 setpoints
+# cycle seamlessly).
+set -u
+CH=$1
+cansend "$CH" "$2"; echo "Shutdown"; sleep 0.05
+cansend "$CH" "$3"; echo "SwitchOn"; sleep 0.05
+cansend "$CH" "$4"; echo "EnableOperation"
+shift 4
+SP=("$@")
+i=0
+while :; do
+    cansend "$CH" "${SP[$((i % ${#SP[@]}))]}"
+    echo "fed $i"
+    i=$((i + 1))
+    sleep @SLEEP@
+done
+"""
+
+
+@dataclass
+class RealtimeRun:
+    channel: str
+    node: int
+    bring_up: list[tuple[str, str]]
+    feeds: list[str]
+    frames: list[tuple[BusFrame, str, dict]]
+    t_kill: float
+    t_host: float
+    t_enabled: float
+    t_stopped: float
+    host_rc: int
+
+
+@pytest.fixture(scope="session")
+def realtime_run(integration: Integration) -> RealtimeRun:
+    """The realtime drive under a cansend host script: enabled, at speed, then the script is killed."""
+    # last in the session: the realtime drive has the CPUs to itself (the others are done and stopped)
+    drive = integration.pool.get("watchdog")  # realtime, running slices
+    record("drive 'watchdog' (realtime): process start to banner", float(drive.ready_s or 0.0))
+    ch, node = drive.spec.channel, drive.spec.node_id
+    codec = Codec(node)
+    work = integration.work
+    ids = {name: codec.frame_id(name) for name in ("Heartbeat", "TelemetrySpeed", "Emergency", "McuStatus")}
+    sender = Sender(node)
+    bring_up = [(what, Sender.cansend_text(sender.encode("Command", Controlword=int(cw)))) for what, cw in
+                (("Shutdown", Controlword.SHUTDOWN), ("SwitchOn", Controlword.SWITCH_ON),
+                 ("EnableOperation", Controlword.ENABLE_OPERATION))]
+    feeds = [Sender.cansend_text(sender.encode("SpeedSetpoint", SpeedRef=WD_SPEED, AccelFeedForward=0))
+             for _ in range(15)]
+    script = work / "cansend_host.sh"
+    script.write_text(HOST_SCRIPT.replace("@SLEEP@", f"{WD_FEED_SLEEP_S:g}"))
+    script.chmod(0o755)
+
+    def beat_state(st: int) -> Callable[[BusFrame], bool]:
+        return lambda f: f.can_id == ids["Heartbeat"] and decode(codec, f).signals["State"] == st
+
+    cap = Capture(integration.registry, ch, work / "realtime_capture.log", filters=[node_filter(node)]).start()
+    # a McuStatus (every 100 slices) before the host starts: the LateSlices baseline
+    cap.wait_for(lambda f: f.can_id == ids["McuStatus"], timeout=0.1 / WATCHDOG_TIME_SCALE * 2 + 30 * SLOW)
+    t_host = time.time()
+    host = integration.registry.add(Proc("host-cansend", ["bash", script, ch, *(t for _, t in bring_up), *feeds],
+                                         work))
+    try:
+        enabled = cap.wait_for(beat_state(State.OPERATION_ENABLED), timeout=60 * SLOW)
+        at_speed = cap.wait_for(lambda f: f.t > enabled.t and f.can_id == ids["TelemetrySpeed"]
+                                and decode(codec, f).signals["Speed"] >= WD_SPEED - 0.5, timeout=60 * SLOW)
+        # feed a while at speed (20 ms of drive time and at least 5 more setpoints), then kill the host
+        settle = at_speed.t + 0.02 / WATCHDOG_TIME_SCALE
+        fed = host.stdout().count("fed ")
+        deadline = time.monotonic() + 60 * SLOW
+        while (time.time() < settle or host.stdout().count("fed ") < fed + 5) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert host.running(), f"the cansend host script stopped: {host.stderr()}"
+        assert not [f for f in cap.poll() + cap.frames if f.can_id == ids["Emergency"]], \
+            "the drive tripped while its host was still feeding it"
+        t_kill = time.time()
+        os.killpg(host.pid, signal.SIGKILL)  # the script and a cansend it may be running: its own group
+        host_rc = host.wait(timeout=30)
+        cap.wait_for(lambda f: f.can_id == ids["Emergency"], timeout=3 * WATCHDOG_MS / 1e3 / WATCHDOG_TIME_SCALE
+                     + 30 * SLOW)
+        stopped = cap.wait_for(beat_state(State.FAULT), timeout=60 * SLOW)
+        # one McuStatus after the stop, for the LateSlices count over the whole window
+        cap.wait_for(lambda f: f.can_id == ids["McuStatus"] and f.t > stopped.t,
+                     timeout=0.1 / WATCHDOG_TIME_SCALE * 2 + 30 * SLOW)
+    finally:
+        if host.running():
+            os.killpg(host.pid, signal.SIGKILL)
+            host.wait(timeout=30)
+        frames = cap.stop()
+        drive.stop()
+    return RealtimeRun(ch, node, bring_up, feeds, named(codec, frames), t_kill, t_host, enabled.t, stopped.t,
+                       host_rc)
+
+
+def test_cansend_frames_from_the_dbc_enable_a_realtime_drive_and_set_its_speed(realtime_run: RealtimeRun) -> None:
+    r = realtime_run
+    frames = r.frames
+    i_trip = next(i for i, (_, n, _) in enumerate(frames) if n == "Emergency")
+    before = frames[:i_trip]
+    # the frames on the bus are the ones cansend was given (built with the DBC codec: CRC, counter)
+    on_bus = [Sender.cansend_text(can.Message(arbitration_id=f.can_id, data=f.data))
+              for f, n, _ in before if n in ("Command", "SpeedSetpoint")]
+    assert on_bus[:3] == [t for _, t in r.bring_up]
+    assert on_bus[3:18] == r.feeds[: len(on_bus[3:18])] and len(on_bus) >= 3 + 5
+    # the drive walked the CiA 402 states on the three commands (a heartbeat on each change)
+    states = [int(s["State"]) for _, n, s in before if n == "Heartbeat"]
+    walk = [st for i, st in enumerate(states) if i == 0 or st != states[i - 1]]
+    assert walk == [State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON, State.SWITCHED_ON,
+                    State.OPERATION_ENABLED], walk
+    # and found nothing wrong in any frame: the heartbeat sent at the trip counts them all
+    trip_beat = next(s for _, n, s in frames[i_trip:] if n == "Heartbeat")
+    assert {k: trip_beat[k] for k in RX_COUNTERS} == dict.fromkeys(RX_COUNTERS, 0)
+    # telemetry: the reference as sent, the speed there and settled while the host fed it
+    speed = [s for f, n, s in before if n == "TelemetrySpeed" and f.t > r.t_enabled]
+    assert speed[-1]["SpeedRef"] == pytest.approx(WD_SPEED, abs=1e-6)
+    tail = np.array([s["Speed"] for s in speed[-20:]])
+    assert np.all(np.abs(tail - WD_SPEED) < 0.5), tail
+    record("cansend host: speed before the kill (last 20 slices)",
+           f"{tail.min():.3f}..{tail.max():.3f} rad/s (ref {WD_SPEED:g})", "")
+
+
+def test_watchdog_stops_the_drive_after_its_host_is_killed(realtime_run: RealtimeRun) -> None:
+    r = realtime_run
+    nf = r.frames
+    assert r.host_rc == -signal.SIGKILL
+    times = slice_times(nf)
+    # the last frame that fed the watchdog (SpeedSetpoint or Command) on the bus
+    i_feed = max(i for i, (_, n, _) in enumerate(nf) if n in ("SpeedSetpoint", "Command"))
+    feed_f = nf[i_feed][0]
+    assert feed_f.t <= r.t_kill + 0.05
+    # drive time of the last slice whose telemetry was on the bus before it: the node took the frame
+    # at the end of that slice or (it arrived while the next slice ran) at the end of the next one
+    t_before = max(times[i] for i in times if i < i_feed)
+    i_emcy = next(i for i, (_, n, _) in enumerate(nf) if n == "Emergency")
+    emcy_f, _, emcy = nf[i_emcy]
+    assert (int(emcy["FaultCode"]), int(emcy["ErrorCode"])) == (layout.FAULT_COMMAND_TIMEOUT, 0x8130)
+    # the trip is raised in the supervision after a slice, before that slice's telemetry goes out
+    t_trip = times[min(i for i in times if i > i_emcy)]
+    beat = next(s for _, n, s in nf[i_emcy:] if n == "Heartbeat")
+    assert (int(beat["State"]), int(beat["FaultCode"])) == (State.FAULT_REACTION_ACTIVE,
+                                                            layout.FAULT_COMMAND_TIMEOUT)
+    i_stop = next(i for i, (_, n, s) in enumerate(nf) if i > i_emcy and n == "Heartbeat"
+                  and int(s["State"]) == State.FAULT)
+    t_stop = times[min(i for i in times if i > i_stop)]  # as the trip: that slice's telemetry follows
+    speed_at_feed = [s["Speed"] for i, (_, n, s) in enumerate(nf) if n == "TelemetrySpeed" and i < i_feed][-1]
+    speed_at_stop = next(s["Speed"] for i, (_, n, s) in enumerate(nf) if n == "TelemetrySpeed" and i > i_stop)
+
+    expiry_ms = (t_trip - t_before) * 1e3
+    stop_ms = (t_stop - t_trip) * 1e3
+    wall_feed_to_trip = emcy_f.t - feed_f.t
+    record("watchdog: configured timeout, time scale", f"{WATCHDOG_MS:g} ms of drive time, {WATCHDOG_TIME_SCALE:g}")
+    record("watchdog: last feed -> CommandTimeout trip (drive time)", f"{expiry_ms:.1f} ms")
+    record("watchdog: Emergency.DriveTimeMs - trip slice", f"{emcy['DriveTimeMs'] - t_trip * 1e3:+.0f} ms")
+    record("watchdog: trip -> standstill, bridge open (drive time)",
+           f"{stop_ms:.1f} ms from {speed_at_feed:.2f} rad/s (then {speed_at_stop:.3f} rad/s)")
+    record("watchdog: last feed -> Emergency / kill -> Emergency (wall)",
+           f"{wall_feed_to_trip:.3f} s / {emcy_f.t - r.t_kill:.3f} s")
+
+    # expiry: more than the timeout (the check is strict), at most two slices more: one because it is
+    # checked after each slice, one for a frame taken at the end of the slice running when it came
+    assert WATCHDOG_MS < expiry_ms <= WATCHDOG_MS + 2.0 + 1e-6, expiry_ms
+    # the Emergency's own stamp: the trip slice (HEAD's int() truncation may give 1 ms less)
+    assert -1 <= emcy["DriveTimeMs"] - round(t_trip * 1e3) <= 0
+    # the watchdog counts drive time, not wall time: the trip took (timeout / time scale) of wall time
+    assert wall_feed_to_trip >= 0.9 * (WATCHDOG_MS - 1.0) / 1e3 / WATCHDOG_TIME_SCALE, wall_feed_to_trip
+    # fault reaction: the quick-stop ramp (2000 rad/s^2) to standstill, then the bridge opens
+    ramp_ms = abs(speed_at_feed) / 2000.0 * 1e3
+    # (+30 ms: "standstill" is a measured |speed| < 1 rad/s, from the encoder, after the ramp's end)
+    assert ramp_ms - 1.0 <= stop_ms <= ramp_ms + 30.0, (stop_ms, ramp_ms)
+    assert abs(speed_at_stop) < 1.0
+    # the drive kept up with the wall clock over the whole window (realtime pacing)
+    mcu = [(f.t, s) for f, n, s in nf if n == "McuStatus"]
+    before = [s for t, s in mcu if t < r.t_enabled]
+    after = [s for t, s in mcu if t > r.t_stopped]
+    assert before and after
+    late = after[0]["LateSlices"] - before[-1]["LateSlices"]
+    slices = round((t_stop - min(times.values())) * 1e3)
+    # ... and over the window as a whole: drive time / wall time from the TelemetryTime stamps
+    tt = [(f.t, s["DriveTimeUs"] * 1e-6) for f, n, s in nf if n == "TelemetryTime"]
+    rate = (tt[-1][1] - tt[0][1]) / (tt[-1][0] - tt[0][0])
+    # slice to slice: the telemetry of each slice on the bus, against the 1 ms / time-scale schedule
+    period = 1e-3 / WATCHDOG_TIME_SCALE
+    record("realtime drive: late slices in the window (McuStatus.LateSlices)", f"{late} of {slices}")
+    record("realtime drive: drive time / wall time over the window",
+           f"{rate:.5f} (time scale {WATCHDOG_TIME_SCALE:g})")
+    for label, t_a, t_b in (("idle, before the host", 0.0, r.t_host), ("host feeding", r.t_enabled, r.t_kill)):
+        sent = np.array([f.t for f, n, _ in nf if n == "TelemetrySpeed" and t_a <= f.t <= t_b])
+        gaps = np.diff(sent)
+        if gaps.size:
+            record(f"realtime drive, {label}: slice gaps median / max / > 1.5 periods",
+                   f"{np.median(gaps) * 1e3:.1f} / {gaps.max() * 1e3:.1f} ms / {(gaps > 1.5 * period).sum()}"
+                   f" of {gaps.size}")
+    # It kept up: over the window, drive time advanced at the time scale (a resync, after falling more
+    # than 10 slices behind, would lose drive time; a drive too slow for its time scale shows most
+    # slices late and a lower rate: 420 of 505 late at 0.05 in the VM). Single slices do start more
+    # than half a period late, 2-10 % of them in the VM even when nothing else of the suite runs:
+    # stalls of 80-260 ms of the whole guest (not the drive's GC: as many with gc disabled), after
+    # which the node catches up. Hence the loose bound on LateSlices and the tight one on the rate.
+    assert rate == pytest.approx(WATCHDOG_TIME_SCALE, rel=0.01)
+    assert late <= max(2, 0.25 * slices), late

@@ -7,7 +7,7 @@
 * :class:`Lanes`: extra vcan interfaces (root only, e.g. inside the VM) so that the drives of
   different tests can start together without hearing each other;
 * :class:`DrivePool`: ``pmsm-drive`` processes, started early so that their slow imports (a minute
-  under the VM's TCG emulation) overlap, and warmed up.
+  under the VM's TCG emulation) overlap.
 
 Timings of the steps are collected in :data:`TIMINGS`; conftest.py prints them at the end of the
 session (pytest shows no output of passing tests with ``-q``).
@@ -323,13 +323,6 @@ def remove_lanes(names: Sequence[str]) -> None:
 
 
 # --- drive processes -----------------------------------------------------------------------------
-WARM_SEQUENCE = 0xBEEF
-"""BenchSync sequence number of the warm-up SYNC (the host counts from 1)."""
-WARM_TICKS = 100
-"""Ticks of the warm-up SYNC: 10 slices (10 ms), so that the cyclic 10 ms frames (TelemetryVoltage,
-TelemetryTime) keep their phase relative to the run; only the 100 ms ones (Heartbeat, McuStatus) move."""
-
-
 @dataclass
 class DriveSpec:
     channel: str
@@ -338,6 +331,8 @@ class DriveSpec:
     extra: tuple[str, ...] = ()
     prestart: bool = True
     """Start with the pool (at the beginning of the session)."""
+    nice: int = 0
+    """Scheduling priority (``nice -n``); negative only as root, otherwise it stays 0."""
 
 
 class DriveProc:
@@ -348,9 +343,11 @@ class DriveProc:
         self.spec = spec
         argv = [PMSM_DRIVE, "--interface", "socketcan", "--channel", spec.channel, "--node-id", str(spec.node_id),
                 "--pacing", spec.pacing, *spec.extra]
+        if spec.nice and (spec.nice > 0 or os.geteuid() == 0) and shutil.which("nice"):
+            argv = ["nice", "-n", str(spec.nice), *argv]
         self.proc = registry.add(Proc(f"drive-{role}", argv, workdir))
         self.ready_s: float | None = None
-        self.warm_s: float | None = None
+        self.first_slice_s: float | None = None
         self.rc: int | None = None
         self._lock = threading.Lock()
 
@@ -368,42 +365,31 @@ class DriveProc:
             time.sleep(0.1)
         self.ready_s = self.proc.elapsed()
 
-    def warm_up(self, timeout: float = START_TIMEOUT_S) -> None:
-        """Make the drive run its first slice before any host talks to it.
+    def ready(self, timeout: float = START_TIMEOUT_S) -> None:
+        """Until the drive can serve a host: its banner, and for realtime pacing its first slice.
 
-        The first slice can load (or compile) the numba tick: ~10 s in the VM with a warm cache, ~1 min
-        cold, while ``pmsm-host`` waits only 2 s (wall) for a SYNC answer. Lockstep: one BenchSync of
-        ``WARM_TICKS`` (bridge off), answered by BenchSyncDone; drive time advances by 10 ms.
-        Realtime: wait for the first TelemetryTime frame.
+        No warm-up SYNC is needed: DriveNode loads (or compiles) the numba tick before the banner
+        (``self.drive.run(0)`` in its constructor; ~10 s in the VM, ~1 min on a cold cache), so a
+        lockstep drive answers its first SYNC at once and stays at drive time 0 for the host.
         """
         import can
 
         from firmware_sim.can_node.database import Codec
 
         with self._lock:
-            if self.warm_s is not None:
-                return
             self.wait_ready(timeout)
-            codec = Codec(self.spec.node_id)
+            if self.spec.pacing == "lockstep" or self.first_slice_s is not None:
+                return
             t0 = time.monotonic()
-            want = codec.frame_id("BenchSyncDone" if self.spec.pacing == "lockstep" else "TelemetryTime")
+            want = Codec(self.spec.node_id).frame_id("TelemetryTime")
             with can.Bus(interface="socketcan", channel=self.spec.channel,
                          can_filters=[{"can_id": want, "can_mask": 0x7FF, "extended": False}]) as bus:
-                if self.spec.pacing == "lockstep":
-                    bus.send(codec.encode("BenchSync", Ticks=WARM_TICKS, Sequence=WARM_SEQUENCE))
-                deadline = t0 + timeout
-                while True:
-                    msg = bus.recv(timeout=1.0)
-                    if msg is not None and msg.arbitration_id == want:
-                        if self.spec.pacing != "lockstep":
-                            break
-                        if codec.decode(msg, e2e=False).signals["Sequence"] == WARM_SEQUENCE:
-                            break
+                while (msg := bus.recv(timeout=1.0)) is None or msg.arbitration_id != want:
                     if not self.proc.running():
                         raise RuntimeError(f"pmsm-drive ({self.role}) died: {self.proc.stderr()}")
-                    if time.monotonic() > deadline:
-                        raise TimeoutError(f"pmsm-drive ({self.role}) did not run its first slice in {timeout:.0f} s")
-            self.warm_s = time.monotonic() - t0
+                    if time.monotonic() > t0 + timeout:
+                        raise TimeoutError(f"pmsm-drive ({self.role}) sent no TelemetryTime in {timeout:.0f} s")
+            self.first_slice_s = time.monotonic() - t0
 
     def stop(self) -> int:
         """SIGINT, as ^C: the node opens the bridge, announces it and exits 0."""
@@ -414,10 +400,11 @@ class DriveProc:
 class DrivePool:
     """The suite's drives by role.
 
-    ``run`` (lockstep, vcan0, node 1: the scenario run, then the stall tests), ``watchdog`` (realtime,
-    node 2: cansend bring-up and the watchdog) start at once; ``replay`` (a fresh lockstep drive at
-    node 1 for canplayer) when asked: early on its own lane, after the run's drive is gone on a shared
-    vcan0 (same node id: the E2E CRC covers the frame id, so the replay cannot move to another node).
+    ``run`` (lockstep, vcan0, node 1: the scenario run, then the stall tests) starts at once; the
+    others when asked (the vcan run starts them once its host is on the bus, if they have lanes of
+    their own): ``replay``, a fresh lockstep drive at node 1 for canplayer (on a shared vcan0 only
+    after the run's drive has gone: the E2E CRC covers the frame id, so the replay cannot move to
+    another node), and ``watchdog``, realtime at node 2 for the cansend bring-up and the watchdog.
     """
 
     def __init__(self, lanes: Lanes, registry: ProcRegistry, workdir: Path) -> None:
@@ -426,8 +413,11 @@ class DrivePool:
         self.workdir = workdir
         self.specs = {
             "run": DriveSpec(lanes.run, 1, "lockstep"),
+            # realtime: ahead of the suite's own imports and runs in the scheduler, as a real-time
+            # process would be (McuStatus.LateSlices shows whether it kept up)
             "watchdog": DriveSpec(lanes.watchdog, 2, "realtime",
-                                  ("--time-scale", str(WATCHDOG_TIME_SCALE), "--watchdog-ms", f"{WATCHDOG_MS:g}")),
+                                  ("--time-scale", str(WATCHDOG_TIME_SCALE), "--watchdog-ms", f"{WATCHDOG_MS:g}"),
+                                  prestart=False, nice=-10),
             "replay": DriveSpec(lanes.replay, 1, "lockstep", prestart=False),
         }
         self.drives: dict[str, DriveProc] = {}
@@ -446,16 +436,17 @@ class DrivePool:
             return self.drives[role]
 
     def get(self, role: str) -> DriveProc:
-        """The role's drive, started if need be, ready and warmed up."""
+        """The role's drive, started if need be, and ready."""
         d = self.start(role)
-        d.warm_up()
+        d.ready()
         return d
 
 
-WATCHDOG_TIME_SCALE = 0.05 if IN_VM else 0.25
-"""Drive seconds per wall second of the realtime drive: a 1 ms slice with its telemetry costs ~6-10 ms of
-wall time in the VM, so 20 ms per slice there (checked with McuStatus.LateSlices); the 100 ms watchdog
-is then 2 s of wall time, which also leaves room for one cansend process per feed."""
+WATCHDOG_TIME_SCALE = 0.02 if IN_VM else 0.25
+"""Drive seconds per wall second of the realtime drive. A 1 ms slice with its telemetry costs ~6-10 ms of
+wall time in the VM when it has a CPU to itself, ~20+ ms while the other processes of the suite import
+or run (at 0.05, 420 of 505 slices came late), so 50 ms per slice there (checked with
+McuStatus.LateSlices). The 100 ms watchdog is then 5 s of wall time: room for a cansend per feed."""
 WATCHDOG_MS = 100.0
 
 
