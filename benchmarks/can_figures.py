@@ -515,7 +515,6 @@ class ProcessDrive:
 
 # --- host side ------------------------------------------------------------------------------------------
 def make_supervisor_class() -> type:
-    from firmware_sim.can_node.database import FrameError
     from host.supervisor import Supervisor
 
     clock = time.perf_counter
@@ -531,27 +530,24 @@ def make_supervisor_class() -> type:
             self.mcu = {"n": 0, "load_sum": 0.0, "load_max": 0.0, "p99_max": 0.0, "late": None, "over": None}
             """McuStatus running aggregate (no list: the host's memory must not grow with the run)."""
 
-        def _take(self, msg, timestamp):  # type: ignore[no-untyped-def]
+        def _take(self, msg, timestamp, decoded):  # type: ignore[no-untyped-def]
             arrived = clock()
-            name = super()._take(msg, timestamp)
+            name = super()._take(msg, timestamp, decoded)
             if name is None:
                 return name
             self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
             if name == "TelemetrySpeed" and self.watch_ref is not None:
-                with contextlib.suppress(FrameError):
-                    ref = float(self.codec.decode(msg, e2e=False).signals["SpeedRef"])
-                    if abs(ref - self.watch_ref) < 0.0015:
-                        self.seen_at = arrived
-                        self.watch_ref = None
+                if abs(float(decoded.signals["SpeedRef"]) - self.watch_ref) < 0.0015:
+                    self.seen_at = arrived
+                    self.watch_ref = None
             elif name == "McuStatus":
-                with contextlib.suppress(FrameError):
-                    s = self.codec.decode(msg, e2e=False).signals
-                    m = self.mcu
-                    m["n"] += 1
-                    m["load_sum"] += float(s["TickLoadPct"])
-                    m["load_max"] = max(m["load_max"], float(s["TickLoadPct"]))
-                    m["p99_max"] = max(m["p99_max"], float(s["TickUsP99"]))
-                    m["late"], m["over"] = int(s["LateSlices"]), int(s["Overruns"])
+                s = decoded.signals  # a frame with a name was decoded by _take's caller
+                m = self.mcu
+                m["n"] += 1
+                m["load_sum"] += float(s["TickLoadPct"])
+                m["load_max"] = max(m["load_max"], float(s["TickLoadPct"]))
+                m["p99_max"] = max(m["p99_max"], float(s["TickUsP99"]))
+                m["late"], m["over"] = int(s["LateSlices"]), int(s["Overruns"])
             return name
 
     return FigureSupervisor

@@ -23,7 +23,7 @@ import can
 import numpy as np
 
 from firmware_sim.can_node.cia402 import Controlword, State
-from firmware_sim.can_node.database import Codec, FrameError
+from firmware_sim.can_node.database import Codec, Decoded, FrameError
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from host.errors import HostError
 from host.scenario import Scenario
@@ -118,7 +118,6 @@ class Supervisor:
         self._seq = 0
         self._closed = False
         self._rt_deadline: float | None = None
-        self._sync_done: tuple[int, float] | None = None
         self.param_replies: dict[int, tuple[int, float]] = {}
 
     # --- logging and sending --------------------------------------------------------------------
@@ -143,12 +142,14 @@ class Supervisor:
             raise HostError(f'cannot send "{name}" on the bus: {exc}') from None
         self._log(msg, self._stamp(), is_rx=False)
 
-    def _take(self, msg: can.Message, timestamp: float) -> str | None:
-        """Log a received frame and track the drive's state; returns its message name."""
-        try:
-            decoded = self.codec.decode(msg, e2e=False)
-        except FrameError as exc:
-            if exc.name in self._own:
+    def _decode(self, msg: can.Message) -> Decoded | FrameError | None:
+        """Decode a received frame once (no E2E check: the host only reads the drive's frames)."""
+        return self.codec.decode_or_error(msg, e2e=False)
+
+    def _take(self, msg: can.Message, timestamp: float, decoded: Decoded | FrameError | None) -> str | None:
+        """Log a received frame (decoded by :meth:`_decode`) and track the drive's state; returns its name."""
+        if isinstance(decoded, FrameError):
+            if decoded.name in self._own:
                 return None
             self.rx_undecodable += 1
             self._log(msg, timestamp, is_rx=True)
@@ -165,8 +166,6 @@ class Supervisor:
         elif decoded.name == "ParamResponse":
             self.param_replies[int(decoded.signals["Index"])] = (int(decoded.signals["Status"]),
                                                                  float(decoded.signals["Value"]))
-        elif decoded.name == "BenchSyncDone":
-            self._sync_done = (int(decoded.signals["Sequence"]), float(decoded.signals["DriveTimeUs"]) * 1e-6)
         return decoded.name
 
     # --- advancing time ---------------------------------------------------------------------------
@@ -189,37 +188,29 @@ class Supervisor:
         """Receive and log what has arrived (real time)."""
         msg = self.bus.recv(timeout=timeout)
         while msg is not None:
-            self._take(msg, msg.timestamp or time.time())
+            self._take(msg, msg.timestamp or time.time(), self._decode(msg))
             msg = self.bus.recv(timeout=0.0)
 
     def _sync(self) -> None:
         self._seq = (self._seq + 1) & 0xFFFF
         self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
-        pending: list[can.Message] = []
-        self._sync_done = None
+        pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while True:
             msg = self.bus.recv(timeout=max(0.0, deadline - time.monotonic()))
             if msg is None:
                 raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
                                 f"{self.cfg.reply_timeout_s} s: is it running with --pacing lockstep?")
-            pending.append(msg)
-            if self._is_sync_done(msg):
+            decoded = self._decode(msg)
+            pending.append((msg, decoded))
+            if (isinstance(decoded, Decoded) and decoded.name == "BenchSyncDone"
+                    and int(decoded.signals["Sequence"]) == self._seq):
                 break
         self.drive_time_s += self.cfg.slice_s
         stamp = self._stamp()
-        for m in pending:
-            self._take(m, stamp)
-        if self._sync_done is not None:
-            self.drive_time_s = self._sync_done[1]
-
-    def _is_sync_done(self, msg: can.Message) -> bool:
-        try:
-            decoded = self.codec.decode(msg, e2e=False)
-        except FrameError:
-            return False
-        return (decoded is not None and decoded.name == "BenchSyncDone"
-                and int(decoded.signals["Sequence"]) == self._seq)
+        for m, d in pending:
+            self._take(m, stamp, d)
+        self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
 
     def wait_for_state(self, wanted: State, max_slices: int) -> bool:
         """Advance until the drive reports ``wanted`` (True) or ``max_slices`` pass (False)."""
