@@ -34,7 +34,6 @@ class EmbeddedDrive:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=serve, args=(self.node, PacingCfg(mode="lockstep"), self._stop),
                                         name="pmsm-drive-node", daemon=True)
-        self.error: BaseException | None = None
 
     def __enter__(self) -> EmbeddedDrive:
         self._thread.start()

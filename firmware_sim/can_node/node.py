@@ -126,6 +126,7 @@ class DriveNode:
         self._alive = 0
         self._slices = 0
         self.overruns = 0
+        self.tx_errors = 0
         self.late_slices = 0
         self._slice_wall_s: deque[float] = deque(maxlen=100)
         self._load_base = 0.0
@@ -377,7 +378,7 @@ class DriveNode:
         try:
             self.bus.send(frame)
         except can.CanError:
-            self.tx_errors = getattr(self, "tx_errors", 0) + 1  # a full queue or bus-off must not stop the MCU
+            self.tx_errors += 1  # a full queue or bus-off must not stop the MCU
 
     def _send(self, name: str, **signals: float | int) -> None:
         # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
