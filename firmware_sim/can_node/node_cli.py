@@ -8,10 +8,11 @@ import sys
 import threading
 from dataclasses import replace
 
-from firmware_sim.can_node.bus_options import add_bus_options, open_bus, parse_bus_option
+from firmware_sim.can_node.bus_options import add_bus_options, open_bus
 from firmware_sim.can_node.node import DriveNode, NodeCfg
 from firmware_sim.can_node.pacing import PACINGS, PacingCfg, serve
-from firmware_sim.config import CONTROLLER_NAMES, DriveCfg, drive_setting_names
+from firmware_sim.cli_options import add_set_option
+from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
 from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError
 
@@ -31,8 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime only: drive seconds per wall second (e.g. 0.1 on a slow machine)")
     p.add_argument("--watchdog-ms", type=float, default=100.0, help="command watchdog timeout (default 100 ms)")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="ptasmsc-v2", help="controller at power-up")
-    p.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
-                   type=parse_bus_option, help=f"drive setting ({', '.join(drive_setting_names())})")
+    add_set_option(p)
     p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
     return p
 

@@ -3,33 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import tomllib
 
-from firmware_sim.config import CONTROLLER_NAMES, drive_setting_names
+from firmware_sim.cli_options import add_set_option, parse_setting
+from firmware_sim.config import CONTROLLER_NAMES
+
+__all__ = ["add_controller_option", "add_set_option", "parse_setting"]
 
 
 def add_controller_option(parser: argparse.ArgumentParser, default: str = "ptasmsc-v2") -> None:
     parser.add_argument("--controller", "-c", choices=CONTROLLER_NAMES, default=default,
                         help=f"speed controller (default {default})")
-
-
-def add_set_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
-                        type=parse_setting,
-                        help="override a drive setting, e.g. speed_loop_divider=10 or gains=paper-table "
-                        f"(keys: {', '.join(drive_setting_names())})")
-
-
-def parse_setting(text: str) -> tuple[str, object]:
-    """Parse KEY=VALUE; VALUE is read as a TOML value (number, bool) or else kept as a string."""
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    if key not in drive_setting_names():
-        raise argparse.ArgumentTypeError(f"unknown drive setting {key!r}; known: {', '.join(drive_setting_names())}")
-    try:
-        value: object = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()
-    return key, value
