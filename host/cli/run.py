@@ -54,10 +54,10 @@ def _open_bus(args: argparse.Namespace, sc: Scenario, stack: ExitStack) -> tuple
     if (args.interface is None) != (args.channel is None):
         raise HostError("give both --interface and --channel, or neither for the embedded drive")
     if args.interface is None:
+        if args.pacing != "lockstep":  # checked before a drive thread is started for nothing
+            raise HostError("the embedded drive runs in lockstep; use --interface/--channel for real-time pacing")
         cfg = drive_cfg_for(sc, dict(args.settings))
         embedded = stack.enter_context(EmbeddedDrive(cfg, node_id=args.node_id, controller=args.controller))
-        if args.pacing != "lockstep":
-            raise HostError("the embedded drive runs in lockstep; use --interface/--channel for real-time pacing")
         return embedded.host_bus, "virtual0"
     if args.settings or drive_overrides(sc):
         ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
