@@ -316,7 +316,14 @@ def test_reject_wrong_dlc() -> None:
 
 def test_reject_remote_frame() -> None:
     rtr = can.Message(arbitration_id=0x21, is_remote_frame=True, dlc=8, is_extended_id=False)
-    assert _kind(Codec(1), rtr) == "length"
+    assert _kind(Codec(1), rtr) == "format"
+
+
+def test_reject_can_fd_frame() -> None:
+    """Issue 8 item 7: an FD frame with a valid classic payload is not taken as a classic frame."""
+    frame = Codec(1).encode("Command", Controlword=6)
+    fd = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_fd=True, is_extended_id=False)
+    assert _kind(Codec(1), fd) == "format"
 
 
 def test_reject_bad_crc() -> None:

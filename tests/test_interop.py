@@ -31,6 +31,7 @@ import pytest
 
 from firmware_sim.can_node.database import Codec
 from firmware_sim.can_node.node import DriveNode, NodeCfg
+from firmware_sim.can_node.pacing import run_request
 from firmware_sim.drive import Drive
 from host.cli.main import main as host_main
 from host.scenario import load_scenario
@@ -136,11 +137,9 @@ def test_can_player_replays_the_host_frames_and_the_drive_follows_them(logged_ru
         replayed = 0
         while (msg := node_bus.recv(timeout=0.0)) is not None:  # the node's mailbox, in order
             replayed += 1
-            decoded = node.receive(msg)
-            if decoded is not None and decoded.name == "BenchSync":  # lockstep, as pacing.serve does it
-                for _ in range(int(decoded.signals["Ticks"]) // node.cfg.slice_ticks):
-                    node.run_slice()
-                node.send_sync_done(int(decoded.signals["Sequence"]))
+            request = node.receive(msg)
+            if request is not None:  # a BenchSync: lockstep, as pacing.serve does it
+                run_request(node, request)
         assert replayed == sum(not m.is_rx for m in logged)
         answered = []
         while (msg := probe.recv(timeout=0.0)) is not None:

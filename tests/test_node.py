@@ -100,7 +100,7 @@ def test_quick_stop_ramps_down_then_switch_on_disabled(node_rig):
     t_qs = rig.node.time_s
     assert rig.heartbeat_states(since) == [S.QUICK_STOP_ACTIVE]
     speeds, refs = [], []
-    while rig.node.state == S.QUICK_STOP_ACTIVE and rig.node.time_s - t_qs < 0.095:
+    while rig.node.state == S.QUICK_STOP_ACTIVE and rig.node.time_s - t_qs < 0.195:
         rig.step()
         assert rig.drive.enabled or rig.node.state == S.SWITCH_ON_DISABLED, "bridge opened during the ramp"
         refs.append(rig.named("TelemetrySpeed")[-1].signals["SpeedRef"])
@@ -111,11 +111,12 @@ def test_quick_stop_ramps_down_then_switch_on_disabled(node_rig):
     decel = rig.node.cfg.quick_stop_decel_rad_s2
     steps = -np.diff(refs[:40])
     assert steps == pytest.approx(decel * rig.node.slice_s, abs=2e-3)  # SpeedRef LSB 0.001 rad/s
-    # ... and the motor follows it down; it is below the stop speed 120/2000 s after the command plus
-    # the speed loop's lag behind the ramp (measured 16 ms with ptasmsc-v2)
+    # ... and the motor follows it down; the bridge opens after the ramp (120/2000 s), the standstill
+    # dwell (quick_stop_dwell_s) and at most the speed loop's lag behind the ramp
     assert np.all(np.diff(speeds) < 0.5)
     t_stop = rig.named("Heartbeat", since)[-1].t - t_qs
-    assert 120.0 / decel <= t_stop <= 120.0 / decel + 0.030
+    dwell = rig.node.cfg.quick_stop_dwell_s
+    assert 120.0 / decel + dwell <= t_stop <= 120.0 / decel + dwell + 0.030
     assert abs(rig.speed()) < rig.node.cfg.stop_speed_rad_s
 
 
@@ -165,7 +166,7 @@ def test_fault_reset_needs_a_rising_edge(node_rig):
     rig.enable()
     rig.command(Controlword.ENABLE_OPERATION | Controlword.FAULT_RESET)  # bit 7 set while enabled: no change
     assert rig.node.state == S.OPERATION_ENABLED
-    rig.step(150)  # no more frames: command timeout
+    rig.step(250)  # no more frames: command timeout, fault reaction with its standstill dwell
     assert rig.node.state == S.FAULT
     rig.command(Controlword.FAULT_RESET)  # bit 7 was already set: no edge
     assert rig.node.state == S.FAULT
@@ -226,14 +227,14 @@ def test_parameter_read_and_write_are_acknowledged(node_rig):
 
 
 def test_parameter_write_takes_effect_on_the_drive(node_rig):
-    """Speed limit written over CAN: a setpoint above the new limit is refused."""
+    """Speed limit written over CAN: a setpoint above the new limit is limited to it (CiA 402)."""
     rig = node_rig()
     assert _param(rig, WRITE, 0x0004, 90.0)["Status"] == ParamStatus.OK
     rig.enable()
     rig.run(0.1, speed=80.0)
     before = rig.node.rx_errors["range"]
     rig.send("SpeedSetpoint", SpeedRef=95.0, AccelFeedForward=0)
-    assert rig.node.rx_errors["range"] == before + 1 and rig.node.speed_ref == pytest.approx(80.0)
+    assert rig.node.rx_errors["range"] == before and rig.node.speed_ref == pytest.approx(90.0)
 
 
 @pytest.mark.parametrize(("op", "index", "value", "status"), [

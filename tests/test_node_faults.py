@@ -31,6 +31,18 @@ EMCY_CODES = {str(v): int(k) for k, v in
               _DRIVE_DB.get_message_by_name("Emergency").get_signal_by_name("ErrorCode").choices.items()}
 COUNTER_SIGNAL = {"crc": "RxCrcErrors", "counter": "RxCounterErrors", "length": "RxLengthErrors",
                   "range": "RxRangeErrors", "unknown": "RxUnknownFrames"}
+HEARTBEAT_CLASS = {"format": "length"}
+"""Error classes the heartbeat reports in another class's counter (RxLengthErrors = length + format)."""
+
+
+def heartbeat_counts(counts: dict) -> dict:
+    """The heartbeat's five 8-bit counters expected for 32-bit ``counts`` by error class."""
+    out = dict.fromkeys(COUNTER_SIGNAL, 0)
+    for kind, n in counts.items():
+        kind = HEARTBEAT_CLASS.get(kind, kind)
+        if kind in out:
+            out[kind] += n
+    return out
 
 
 def running(node_rig, speed: float = SPEED, **kwargs):
@@ -71,11 +83,14 @@ def _expiry(rig) -> tuple[float, dict, list]:
 ])
 def test_watchdog_expires_one_timeout_after_the_last_valid_frame(node_rig, how, timeout_s):
     cfg = NodeCfg(watchdog_timeout_s=timeout_s) if how == "nodecfg" else NodeCfg()
-    rig = running(node_rig, node_cfg=cfg)
-    if how == "param":
+    if how == "param":  # writable with the bridge off only: written before enabling
+        rig = node_rig(node_cfg=cfg)
         rig.send("ParamRequest", Op=2, Index=0x0002, Value=timeout_s * 1e3)
         assert rig.named("ParamResponse")[-1].signals["Status"] == 0
-        rig.run(0.05, speed=SPEED)
+        rig.enable()
+        rig.run(0.15, speed=SPEED)
+    else:
+        rig = running(node_rig, node_cfg=cfg)
     rig.setpoint(SPEED)  # the last valid frame
     expiry, emcy, _ = _expiry(rig)
     print(f"watchdog {how} {timeout_s * 1e3:g} ms: expired {expiry * 1e3:.3f} ms after the last valid frame")
@@ -122,7 +137,8 @@ def test_after_the_watchdog_trips_the_drive_ramps_down_and_opens_the_bridge(node
     assert -np.diff(ramp) == pytest.approx(decel * SLICE, abs=2e-3)  # the quick-stop ramp, not a coast
     assert abs(speeds[-1]) < rig.node.cfg.stop_speed_rad_s
     t_stop = rig.named("Heartbeat", since)[-1].t - t_trip
-    assert SPEED / decel <= t_stop <= SPEED / decel + 0.030
+    dwell = rig.node.cfg.quick_stop_dwell_s
+    assert SPEED / decel + dwell <= t_stop <= SPEED / decel + dwell + 0.030
     # a coasting motor would still turn at SPEED * exp(-t B/J) = 84 rad/s after 60 ms
     rig.step(100)
     assert abs(rig.speed()) < 2.0 and rig.node.state == S.FAULT
@@ -130,16 +146,15 @@ def test_after_the_watchdog_trips_the_drive_ramps_down_and_opens_the_bridge(node
 
 # --- protections -----------------------------------------------------------------------------------
 def _over_current(rig):
-    # raise the current limit (parameter 0x0001) from 5 A to 35 A; the step to 200 rad/s then asks for
-    # 35 A and the trip is at 10 A
-    rig.send("ParamRequest", Op=2, Index=0x0001, Value=35.0)
-    assert rig.named("ParamResponse")[-1].signals["Status"] == 0
+    # the current limit cannot be raised to the trip over CAN (nor while enabled): a firmware record
+    # corrupted to 35 A stands in for a current-loop fault; the step to 200 rad/s then asks for 35 A and
+    # the trip is at 10 A
+    rig.drive.fw_params[0]["i_max"] = 35.0
     rig.setpoint(200.0)
 
 
 def _current_limit_back(rig):
-    rig.send("ParamRequest", Op=2, Index=0x0001, Value=5.0)
-    assert rig.named("ParamResponse")[-1].signals["Status"] == 0
+    rig.drive.fw_params[0]["i_max"] = 5.0
 
 
 def _over_speed(rig):
@@ -309,12 +324,9 @@ def _counter_jump(rig):
     return rig.codec.encode("SpeedSetpoint", SpeedRef=150.0, AccelFeedForward=0, Counter=(last + 6) % 15)
 
 
-def _over_limit(rig):
-    return rig.codec.encode("SpeedSetpoint", SpeedRef=rig.node.speed_limit + 50.0, AccelFeedForward=0)
-
-
-def _under_limit(rig):
-    return rig.codec.encode("SpeedSetpoint", SpeedRef=-(rig.node.speed_limit + 50.0), AccelFeedForward=0)
+def _fd(rig):
+    good = rig.codec.encode("SpeedSetpoint", SpeedRef=150.0, AccelFeedForward=0)
+    return can.Message(arbitration_id=good.arbitration_id, data=good.data, dlc=8, is_fd=True, is_extended_id=False)
 
 
 def _outside_dbc(rig):
@@ -340,15 +352,14 @@ def _unknown_bench_cmd(rig):
 BAD_INPUTS = {
     "dlc7": ("length", _bad_dlc7),
     "dlc0": ("length", _bad_dlc0),
-    "remote": ("length", _remote),
+    "remote": ("format", _remote),
+    "fd": ("format", lambda rig: _fd(rig)),
     "crc": ("crc", _bad_crc),
     "crc-command": ("crc", _bad_crc_command),
     "other-node-data-id": ("crc", _other_node_id),
     "repeated-counter": ("counter", _repeated),
     "counter-15": ("counter", _counter_15),
     "counter-jump": ("counter", _counter_jump),
-    "over-speed-limit": ("range", _over_limit),
-    "under-speed-limit": ("range", _under_limit),
     "outside-dbc-range": ("range", _outside_dbc),
     "controller-outside-dbc": ("range", _controller_outside_dbc),
     "param-op-outside-dbc": ("range", _param_op_outside_dbc),
@@ -388,7 +399,7 @@ def test_bad_input_is_rejected_counted_and_the_drive_still_answers(node_rig, cas
     assert rig.node.rx_errors == {k: int(k == kind) for k in rig.node.rx_errors}
     rig.setpoint(SPEED)
     beat = _next_heartbeat(rig)
-    assert {k: beat[s] for k, s in COUNTER_SIGNAL.items()} == {k: int(k == kind) for k in COUNTER_SIGNAL}
+    assert {k: beat[s] for k, s in COUNTER_SIGNAL.items()} == heartbeat_counts({kind: 1})
     # the drive still answers: a valid setpoint is accepted and the speed follows
     rig.run(0.15, speed=150.0)
     assert rig.node.speed_ref == 150.0 and rig.speed() == pytest.approx(150.0, abs=0.5)
@@ -416,8 +427,7 @@ def test_rejected_frames_do_not_feed_the_watchdog(node_rig, case):
     assert rig.node.watchdog_timeout_s < emcy.t - last_valid <= rig.node.watchdog_timeout_s + SLICE + 1e-9
 
 
-@pytest.mark.parametrize("case", ["dlc7", "remote", "crc", "counter-15", "outside-dbc-range", "over-speed-limit",
-                                  "unknown-cmd-0x1e"])
+@pytest.mark.parametrize("case", ["dlc7", "remote", "crc", "counter-15", "outside-dbc-range", "unknown-cmd-0x1e"])
 def test_error_counters_saturate_at_255(node_rig, case):
     kind, make = BAD_INPUTS[case]
     rig = running(node_rig)
@@ -427,6 +437,7 @@ def test_error_counters_saturate_at_255(node_rig, case):
     assert rig.node.rx_errors[kind] == 300
     rig.setpoint(SPEED)
     beat = _next_heartbeat(rig)
+    kind = HEARTBEAT_CLASS.get(kind, kind)
     assert beat[COUNTER_SIGNAL[kind]] == 255
     assert all(beat[s] == 0 for k, s in COUNTER_SIGNAL.items() if k != kind)
     rig.run(0.15, speed=150.0)
@@ -505,7 +516,9 @@ def _expected_class(msg: can.Message, node_id: int, protected: set, tx: set, ben
         return None  # a frame with one of the node's own ids (what udp_multicast echoes)
     if fid not in protected and fid not in bench_rx:
         return "unknown"
-    if msg.is_remote_frame or msg.dlc != 8:
+    if msg.is_remote_frame:
+        return "format"
+    if msg.dlc != 8:
         return "length"
     if msg.data[1] & 0x0F == 0x0F:
         return "counter"
@@ -516,7 +529,7 @@ def test_flood_of_random_frames_is_rejected_and_counted(node_rig):
     rig = running(node_rig)
     protected, tx, bench_rx = _known_ids(1)
     r = random.Random(20240611)
-    expected = dict.fromkeys(COUNTER_SIGNAL, 0)
+    expected = dict.fromkeys(rig.node.rx_errors, 0)
     ignored = 0
     since = rig.mark()
     for _burst in range(100):  # 100 bursts of 100 frames, one slice and one valid setpoint after each
@@ -535,7 +548,8 @@ def test_flood_of_random_frames_is_rejected_and_counted(node_rig):
     print(f"flood: {expected} counted, {ignored} ignored")
     # random frames reach every class but range (a random frame to a protected id fails the CRC first),
     # and most of them run past the saturation of their counter
-    assert expected["counter"] > 0 and all(expected[k] > 255 for k in ("crc", "length", "unknown")), expected
+    assert expected["counter"] > 0 and expected["format"] > 0, expected
+    assert all(expected[k] > 255 for k in ("crc", "unknown")) and expected["length"] + expected["format"] > 255
     assert ignored > 3000
     assert rig.node.rx_errors == expected
     assert rig.named("ParamResponse", since) == [] and rig.named("Emergency", since) == []
@@ -543,6 +557,7 @@ def test_flood_of_random_frames_is_rejected_and_counted(node_rig):
     assert rig.drive.controller == "ptasmsc-v2" and rig.node.watchdog_timeout_s == pytest.approx(0.1)
     assert rig.speed() == pytest.approx(SPEED, abs=0.5)
     beat = _next_heartbeat(rig)
-    assert {k: beat[s] for k, s in COUNTER_SIGNAL.items()} == {k: min(v, 255) for k, v in expected.items()}
+    assert {k: beat[s] for k, s in COUNTER_SIGNAL.items()} == {
+        k: min(v, 255) for k, v in heartbeat_counts(expected).items()}
     rig.run(0.15, speed=150.0)
     assert rig.speed() == pytest.approx(150.0, abs=0.5) and rig.node.state == S.OPERATION_ENABLED

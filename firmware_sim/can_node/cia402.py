@@ -1,94 +1,14 @@
-"""CiA 402-style device state machine of the drive (pure: state + controlword → next state).
+"""The CiA 402 state machine lives in the drive core (:mod:`firmware_sim.core.cia402`); re-exported here
+for code written against the DBC face."""
 
-States and transitions follow CiA 402 (profile velocity mode); the state numbers are those of the
-``State`` value table in dbc/drive.dbc. Controlword commands (bit pattern, mask):
+from firmware_sim.core.cia402 import (
+    POWERED,
+    STATUSWORD,
+    Controlword,
+    State,
+    is_safer_command,
+    next_state,
+    statusword,
+)
 
-==================  ======  ======  ===============================================
-command             value   mask    effect
-==================  ======  ======  ===============================================
-shutdown            0x06    0x87    switch on disabled / switched on / op. enabled → ready
-switch on           0x07    0x8F    ready to switch on → switched on
-disable operation   0x07    0x8F    operation enabled → switched on
-enable operation    0x0F    0x8F    switched on → operation enabled
-disable voltage     0x00    0x82    any powered state → switch on disabled
-quick stop          0x02    0x86    operation enabled → quick stop active; ready/on → disabled
-fault reset         bit 7 rising edge: fault → switch on disabled
-==================  ======  ======  ===============================================
-"""
-
-from __future__ import annotations
-
-from enum import IntEnum
-
-
-class State(IntEnum):
-    """Drive states (values as in the DBC's ``State`` table)."""
-
-    NOT_READY_TO_SWITCH_ON = 0
-    SWITCH_ON_DISABLED = 1
-    READY_TO_SWITCH_ON = 2
-    SWITCHED_ON = 3
-    OPERATION_ENABLED = 4
-    QUICK_STOP_ACTIVE = 5
-    FAULT_REACTION_ACTIVE = 6
-    FAULT = 7
-
-
-class Controlword(IntEnum):
-    """The usual controlword values a host sends."""
-
-    DISABLE_VOLTAGE = 0x00
-    QUICK_STOP = 0x02
-    SHUTDOWN = 0x06
-    SWITCH_ON = 0x07
-    ENABLE_OPERATION = 0x0F
-    FAULT_RESET = 0x80
-
-
-STATUSWORD = {
-    State.NOT_READY_TO_SWITCH_ON: 0x00, State.SWITCH_ON_DISABLED: 0x40, State.READY_TO_SWITCH_ON: 0x21,
-    State.SWITCHED_ON: 0x23, State.OPERATION_ENABLED: 0x27, State.QUICK_STOP_ACTIVE: 0x07,
-    State.FAULT_REACTION_ACTIVE: 0x0F, State.FAULT: 0x08,
-}
-"""CiA 402 statusword bits 0-6 for each state."""
-
-POWERED = frozenset({State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE})
-"""States in which the bridge switches (the motor is under control)."""
-
-
-def _is(cw: int, value: int, mask: int) -> bool:
-    return (cw & mask) == value
-
-
-def next_state(state: State, controlword: int, previous_controlword: int) -> State:
-    """State after receiving ``controlword`` (the previous one is needed for the fault-reset edge).
-
-    Faults are not handled here: the node moves to FAULT_REACTION_ACTIVE on a fault itself.
-    Unknown or inapplicable commands leave the state unchanged.
-    """
-    if state == State.FAULT:
-        rising_reset = bool(controlword & 0x80) and not previous_controlword & 0x80
-        return State.SWITCH_ON_DISABLED if rising_reset else state
-    if state in (State.FAULT_REACTION_ACTIVE, State.NOT_READY_TO_SWITCH_ON):
-        return state
-    if controlword & 0x80:  # fault reset bit outside FAULT: no state change
-        return state
-    if _is(controlword, 0x00, 0x02):  # disable voltage (bit 1 clear)
-        return State.SWITCH_ON_DISABLED
-    if _is(controlword, 0x02, 0x06):  # quick stop (bit 1 set, bit 2 clear)
-        if state == State.OPERATION_ENABLED:
-            return State.QUICK_STOP_ACTIVE
-        return State.SWITCH_ON_DISABLED if state != State.QUICK_STOP_ACTIVE else state
-    if state == State.QUICK_STOP_ACTIVE:
-        return State.OPERATION_ENABLED if _is(controlword, 0x0F, 0x0F) else state
-    if _is(controlword, 0x06, 0x07):  # shutdown
-        return State.READY_TO_SWITCH_ON
-    if _is(controlword, 0x07, 0x0F):  # switch on / disable operation
-        if state in (State.READY_TO_SWITCH_ON, State.OPERATION_ENABLED):
-            return State.SWITCHED_ON
-        return state
-    if _is(controlword, 0x0F, 0x0F):  # enable operation
-        if state == State.SWITCHED_ON:
-            return State.OPERATION_ENABLED
-        return state
-    return state
+__all__ = ["POWERED", "STATUSWORD", "Controlword", "State", "is_safer_command", "next_state", "statusword"]

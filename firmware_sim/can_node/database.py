@@ -73,7 +73,7 @@ DLC = 8
 E2E_SIGNALS = ("Crc", "Counter")
 """A message with both signals is E2E Profile 1 protected (CRC byte 0, counter low nibble of byte 1)."""
 
-FrameErrorKind = Literal["length", "crc", "counter", "range", "unknown"]
+FrameErrorKind = Literal["length", "format", "crc", "counter", "range", "unknown"]
 Which = Literal["drive", "bench"]
 
 
@@ -113,7 +113,8 @@ class FrameError(DriveError):
 
     ``kind`` tells the receive-error class, so a drive can count each one:
 
-    - ``"length"``: DLC other than 8, or a remote frame;
+    - ``"length"``: DLC other than 8;
+    - ``"format"``: a CAN FD frame or a remote (RTR) frame (the databases define classic data frames);
     - ``"crc"``: E2E CRC wrong (E2E status WRONGCRC);
     - ``"counter"``: E2E counter repeated, too far ahead, or 15 (REPEATED, WRONGSEQUENCE, INPUTERR_WRONG);
     - ``"range"``: a signal outside its [minimum, maximum], or not finite;
@@ -389,23 +390,30 @@ class Codec:
                              f"{'bench' if base & BENCH_FLAG else 'drive'}.dbc", node_id=node)
         return entry, fid
 
+    def addressed_to_node(self, msg: can.Message) -> bool:
+        """Acceptance filter: the frame's id carries this node (drive or bench), whatever its command."""
+        if msg.is_error_frame or msg.is_extended_id:
+            return False
+        return split_frame_id(msg.arbitration_id)[0] == self._node_id
+
     def decode(self, msg: can.Message, *, e2e: bool = True) -> Decoded | None:
         """Decode a received frame addressed to this node.
 
-        Checks, in this order: command known, 8 data bytes and not remote, E2E CRC and counter
+        Checks, in this order: command known, classic data frame, 8 data bytes, E2E CRC and counter
         (protected messages, when ``e2e`` is true; this advances the message's checker), signal ranges.
 
         :returns: ``None`` for frames of other nodes, extended ids and error frames.
         :raises FrameError: with ``kind`` ``"unknown"``, ``"length"``, ``"crc"``, ``"counter"`` or
-            ``"range"``.
+            ``"range"`` (and ``"format"`` for CAN FD and remote frames).
         """
         found = self._classify(msg)
         if found is None:
             return None
         entry, fid = found
         name = entry.message.name
-        if msg.is_remote_frame:
-            raise FrameError("length", fid, "remote frames are not used", name=name, node_id=self._node_id)
+        if msg.is_remote_frame or msg.is_fd:
+            kind = "remote" if msg.is_remote_frame else "CAN FD"
+            raise FrameError("format", fid, f"{kind} frames are not used", name=name, node_id=self._node_id)
         if msg.dlc != DLC or len(msg.data) != DLC:
             raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(msg.data)} data bytes)",
                              name=name, node_id=self._node_id)
@@ -468,7 +476,10 @@ class Codec:
             if found is None:
                 raise ConfigError(f"frame {item.arbitration_id:#x} is not addressed to node {self._node_id}")
             name, data = found[0].message.name, bytes(item.data)
-            if item.is_remote_frame or len(data) != DLC:
+            if item.is_remote_frame or item.is_fd:
+                raise FrameError("format", item.arbitration_id, "remote and CAN FD frames are not used",
+                                 name=name, node_id=self._node_id)
+            if len(data) != DLC:
                 raise FrameError("length", item.arbitration_id, f"expected {DLC} data bytes, got {len(data)}",
                                  name=name, node_id=self._node_id)
         if not self._by_name[name].protected:

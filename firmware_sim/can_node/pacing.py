@@ -1,27 +1,74 @@
-"""How drive time advances against the wall clock: lockstep with a host, or real time.
+"""How drive time advances against the wall clock, for any face: lockstep with a host, or real time.
 
-- ``lockstep``: the node runs only when the host's ``BenchSync`` arrives (``Ticks`` ticks, in
-  slices), then answers ``BenchSyncDone``. Deterministic and as fast as the bus allows. If the host
-  falls silent for ``stall_timeout_s`` of wall time while the bridge is on, the node opens the
-  bridge with fault CommandTimeout: drive time cannot advance, so the watchdog (which runs on
-  drive time) would never fire otherwise.
-- ``realtime``: drive time is locked to the wall clock (scaled by ``time_scale``): each slice runs,
-  then the node sleeps until the next slice's deadline, receiving frames meanwhile. A slice that
-  starts more than half a slice late is counted as late; more than ``resync_slices`` behind, the
-  schedule restarts from now instead of bursting to catch up.
+A *face* (:class:`Face`) turns frames into core calls. The pacing loop takes frames from the bus
+through the face's acceptance filter into a bounded receive FIFO (:class:`RxFifo`, depth
+``CoreCfg.rx_fifo_depth``), as a CAN controller does: a frame that finds the FIFO full is dropped and
+counted as an ``overrun``. The FIFO is serviced at slice boundaries.
+
+- ``lockstep``: the drive runs only when the face's lockstep clock arrives: ``face.receive`` returns a
+  :class:`SyncRequest` (DBC face: ``BenchSync`` with ``Ticks`` and ``Sequence``; the CANopen face: a
+  SYNC 0x080). The loop runs ``ticks // slice_ticks`` slices (the face refuses, and counts, a request
+  that is not a whole number of slices) and calls ``face.answer_sync(request)``. Deterministic and as
+  fast as the bus allows. If the host falls silent for ``stall_timeout_s`` of wall time while the
+  bridge is on, the loop calls ``face.stall(CommandTimeout)``: drive time cannot advance, so the
+  watchdog (which runs on drive time) would never fire otherwise.
+- ``realtime``: drive time is locked to the wall clock (scaled by ``time_scale``). Between two slice
+  deadlines the loop only moves frames from the bus into the FIFO (cheap: an id filter); at the
+  deadline it services the FIFO (at most its depth of frames) and runs the slice, so a flood can cost
+  frames but never a slice. A slice that starts more than half a slice late is counted as late; more
+  than ``resync_slices`` behind, the schedule restarts from now instead of bursting to catch up.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
+from typing import Protocol
 
-from firmware_sim.can_node.cia402 import POWERED
-from firmware_sim.can_node.node import DriveNode
+import can
+
+from firmware_sim.core import DriveCore
 from firmware_sim.mcu import layout
 
 PACINGS = ("lockstep", "realtime")
+
+
+@dataclass(frozen=True, slots=True)
+class SyncRequest:
+    """A lockstep clock frame: run ``ticks`` control ticks, then answer with ``sequence``."""
+
+    ticks: int
+    sequence: int
+
+
+class Face(Protocol):
+    """What the pacing loop needs of a protocol face."""
+
+    bus: can.BusABC
+    core: DriveCore
+
+    def accepts(self, msg: can.Message) -> bool:
+        """Acceptance filter: may this frame be for the drive (cheap, by id)?"""
+
+    def receive(self, msg: can.Message) -> SyncRequest | None:
+        """Apply one frame; a lockstep clock frame returns its request."""
+
+    def run_slice(self) -> None:
+        """One slice of the core plus the face's cyclic frames."""
+
+    def answer_sync(self, request: SyncRequest) -> None:
+        """The request's ticks have run."""
+
+    def send_idle(self) -> None:
+        """Lockstep, no clock frame for a while: show the drive is alive (heartbeat)."""
+
+    def stall(self, code: int) -> None:
+        """Lockstep host silent with the bridge on: trip with fault ``code``."""
+
+    def shutdown(self) -> None:
+        """Open the bridge and announce it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,62 +83,105 @@ class PacingCfg:
     resync_slices: int = 10
 
 
-def serve(node: DriveNode, pacing: PacingCfg, stop: threading.Event) -> None:
-    """Run the node until ``stop`` is set (then open the bridge and announce it)."""
+class RxFifo:
+    """A bounded receive FIFO: frames past ``depth`` are dropped and counted as ``overrun`` in the core."""
+
+    def __init__(self, face: Face) -> None:
+        self._face = face
+        self._depth = face.core.cfg.rx_fifo_depth
+        self._frames: deque[can.Message] = deque()
+
+    def push(self, msg: can.Message) -> None:
+        if not self._face.accepts(msg):
+            return
+        if len(self._frames) >= self._depth:
+            self._face.core.counters.error("overrun")
+            return
+        self._frames.append(msg)
+
+    def service(self) -> SyncRequest | None:
+        """Hand every queued frame to the face; returns the last lockstep request among them."""
+        request = None
+        while self._frames:
+            got = self._face.receive(self._frames.popleft())
+            if got is not None:
+                request = got
+        return request
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+
+def serve(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    """Run the face until ``stop`` is set (then open the bridge and announce it)."""
     try:
         if pacing.mode == "lockstep":
-            _serve_lockstep(node, pacing, stop)
+            _serve_lockstep(face, pacing, stop)
         else:
-            _serve_realtime(node, pacing, stop)
+            _serve_realtime(face, pacing, stop)
     finally:
-        node.shutdown()
+        face.shutdown()
 
 
-def _serve_lockstep(node: DriveNode, pacing: PacingCfg, stop: threading.Event) -> None:
+def run_request(face: Face, request: SyncRequest) -> None:
+    """Run the whole slices of a lockstep request and answer it."""
+    for _ in range(request.ticks // face.core.slice_ticks):
+        _guarded_slice(face)
+    face.answer_sync(request)
+
+
+def _guarded_slice(face: Face) -> None:
+    try:
+        face.run_slice()
+    except Exception as exc:
+        face.core.internal_fault(f"slice: {type(exc).__name__}: {exc}")
+
+
+def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    core = face.core
+    fifo = RxFifo(face)
     last_sync = last_beat = time.monotonic()
     powered = False
     while not stop.is_set():
-        msg = node.bus.recv(timeout=pacing.idle_heartbeat_s)
+        msg = face.bus.recv(timeout=pacing.idle_heartbeat_s)
         now = time.monotonic()
-        decoded = node.receive(msg) if msg is not None else None
-        if node.state in POWERED and not powered:
+        request = None
+        if msg is not None:
+            fifo.push(msg)
+            request = fifo.service()
+        if core.powered and not powered:
             last_sync = now  # the stall timer starts when the bridge comes on, not at the last SYNC
-        powered = node.state in POWERED
-        if decoded is not None and decoded.name == "BenchSync":
-            ticks = int(decoded.signals["Ticks"])
-            while ticks >= node.cfg.slice_ticks:
-                node.run_slice()
-                ticks -= node.cfg.slice_ticks
-            if ticks:
-                node.drive.run(ticks, 0.0)
-            node.send_sync_done(int(decoded.signals["Sequence"]))
+        powered = core.powered
+        if request is not None:
+            run_request(face, request)
             last_sync = last_beat = now
             continue
         if now - last_beat >= pacing.idle_heartbeat_s:
-            if node.state in POWERED and now - last_sync > pacing.stall_timeout_s:
-                node.trip(layout.FAULT_COMMAND_TIMEOUT)
+            if core.powered and now - last_sync > pacing.stall_timeout_s:
+                face.stall(layout.FAULT_COMMAND_TIMEOUT)
             else:
-                node.send_heartbeat()
+                face.send_idle()
             last_beat = now
 
 
-def _serve_realtime(node: DriveNode, pacing: PacingCfg, stop: threading.Event) -> None:
-    period = node.slice_s / pacing.time_scale
+def _serve_realtime(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    core = face.core
+    fifo = RxFifo(face)
+    period = core.slice_s / pacing.time_scale
     start = time.monotonic()
     k = 0
     while not stop.is_set():
         deadline = start + k * period
         now = time.monotonic()
         while now < deadline:
-            msg = node.bus.recv(timeout=deadline - now)
+            msg = face.bus.recv(timeout=deadline - now)
             if msg is not None:
-                node.receive(msg)
+                fifo.push(msg)
             now = time.monotonic()
         if now - deadline > 0.5 * period:
-            node.late_slices += 1
+            core.late_slices += 1
         if now - deadline > pacing.resync_slices * period:
             start, k = now, 0
-        while (msg := node.bus.recv(timeout=0.0)) is not None:
-            node.receive(msg)
-        node.run_slice()
+        fifo.service()
+        _guarded_slice(face)
         k += 1
