@@ -17,7 +17,7 @@ from cantools.database.can import Signal as DbcSignal
 
 from firmware_sim.can_node import database as dbmod
 from firmware_sim.can_node.database import (
-    BENCH_FLAG,
+    BENCH_BASE,
     DBC_DIR,
     LOG_FRAME_ID_MASK,
     Codec,
@@ -42,7 +42,7 @@ DBC_FILES = {"drive": DBC_DIR / "drive.dbc", "bench": DBC_DIR / "bench.dbc"}
 # Signals that are counts of nothing physical, identifiers or bit patterns: no unit required.
 DIMENSIONLESS = {
     "Crc", "Counter", "AliveCounter", "Controlword", "Index", "Value", "Sequence", "Seed", "ErrorRegister",
-    "RsFactor", "LFactor", "PsiFactor", "JFactor", "BFactor",
+    "RsFactor", "LFactor", "PsiFactor", "JFactor", "BFactor", "TargetReached", "InternalLimitActive",
 }
 EXPECTED_CYCLES_MS = {
     "Heartbeat": 100, "Command": 50, "SpeedSetpoint": 10, "TelemetrySpeed": 1, "TelemetryCurrent": 1,
@@ -50,7 +50,9 @@ EXPECTED_CYCLES_MS = {
 }
 # Value tables that name common values of an open code space (bit patterns, CiA codes), not all of them.
 OPEN_CHOICES = {"Controlword", "ErrorCode"}
-HOST_TO_DRIVE = {"Command", "SpeedSetpoint", "ControllerSelect", "ParamRequest"}
+HOST_TO_DRIVE = {"Command", "SpeedSetpoint", "ControllerSelect", "ParamRequest", "DiagRequest"}
+HOST_TO_BENCH = {"BenchSync", "BenchLoad", "BenchCogging", "BenchPlantShift", "BenchNoise"}
+"""Issue 8 item 8: the bench's host messages carry their own E2E protection."""
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -88,12 +90,23 @@ def test_ids_unique_standard_dlc8(drive_db: Database, bench_db: Database) -> Non
     assert len(set(names)) == len(names)
     for message in drive_db.messages + bench_db.messages:
         assert message.length == 8, message.name
-        assert not message.is_extended_frame and not message.is_fd and not message.is_container
+        assert not message.is_fd and not message.is_container
         assert not message.is_multiplexed()
-    assert all(0 < m.frame_id <= 0x1F for m in drive_db.messages)
-    assert all(m.frame_id & ~0x1F == BENCH_FLAG for m in bench_db.messages)
+    assert all(0 < m.frame_id <= 0x1F and not m.is_extended_frame for m in drive_db.messages)
+    assert all(m.frame_id & ~0x1F == BENCH_BASE and m.is_extended_frame for m in bench_db.messages)
     # the highest node still fits an 11-bit identifier
-    assert max(frame_id_for(i, 31) for i in base_ids) <= 0x7FF
+    assert max(frame_id_for(m.frame_id, 31) for m in drive_db.messages) <= 0x7FF
+
+
+def test_bench_ids_cannot_collide_with_canopen_or_drive_frames(bench_db: Database) -> None:
+    """Issue 10/8: bench frames are 29-bit and above 0x7FF even with the IDE bit ignored (CiA 301 uses
+    11-bit 0x000-0x7FF); their E2E Data IDs differ from every drive frame's."""
+    drive_data_ids = {frame_id_for(m.frame_id, n) for m in load_drive_db().messages for n in range(1, 32)}
+    for m in bench_db.messages:
+        for node in range(1, 32):
+            fid = frame_id_for(m.frame_id, node)
+            assert m.is_extended_frame and 0x7FF < fid <= 0x1FFFFFFF
+            assert fid & 0xFFFF not in drive_data_ids
 
 
 def test_drive_dbc_knows_nothing_of_the_bench(drive_db: Database) -> None:
@@ -142,9 +155,9 @@ def test_cycle_times(drive_db: Database, bench_db: Database) -> None:
 def test_e2e_layout_on_every_host_command(drive_db: Database, bench_db: Database) -> None:
     codec = Codec(1, drive_db=drive_db, bench_db=bench_db)
     protected = {name for name in codec.message_names if codec.is_protected(name)}
-    assert protected == HOST_TO_DRIVE
+    assert protected == HOST_TO_DRIVE | HOST_TO_BENCH
     for name in protected:
-        message = drive_db.get_message_by_name(name)
+        message = codec.message(name)
         crc, counter = message.get_signal_by_name("Crc"), message.get_signal_by_name("Counter")
         assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 4)
         assert counter.maximum == 14
@@ -159,7 +172,7 @@ def test_value_tables(drive_db: Database) -> None:
         "NotReadyToSwitchOn", "SwitchOnDisabled", "ReadyToSwitchOn", "SwitchedOn", "OperationEnabled",
         "QuickStopActive", "FaultReactionActive", "Fault"]))
     faults = dict(enumerate(["None", "OverCurrent", "OverSpeed", "DcLinkOverVoltage", "DcLinkUnderVoltage",
-                             "CommandTimeout", "InternalOverrun", "PlantDiverged"]))
+                             "CommandTimeout", "InternalOverrun", "PlantDiverged", "InternalError"]))
     assert names("Heartbeat", "FaultCode") == faults == names("Emergency", "FaultCode")
     # every fault has a CiA emergency code of the same name
     assert set(names("Emergency", "ErrorCode").values()) == set(faults.values())
@@ -171,7 +184,7 @@ def test_value_tables(drive_db: Database) -> None:
         i: n.upper().replace("-", "_") for i, n in enumerate(GAIN_SOURCES)}
     assert names("Command", "Controlword") == {
         0x06: "Shutdown", 0x07: "SwitchOn", 0x0F: "EnableOperation", 0x00: "DisableVoltage",
-        0x02: "QuickStop", 0x80: "FaultReset"}
+        0x02: "QuickStop", 0x80: "FaultReset", 0x10F: "EnableOperationHalt"}
     assert names("ParamRequest", "Op") == {1: "Read", 2: "Write"} == names("ParamResponse", "Op")
     assert names("ParamResponse", "Status") == dict(enumerate(
         ["Ok", "UnknownIndex", "ReadOnly", "OutOfRange", "WrongState", "BadRequest"]))
@@ -209,7 +222,7 @@ def test_round_trip_every_message(which: str, message: cantools.database.can.Mes
         frame = tx.encode(message.name, **values)
         assert frame.arbitration_id == frame_id_for(message.frame_id, 7)
         assert (frame.dlc, len(frame.data)) == (8, 8)
-        assert not frame.is_extended_id and not frame.is_remote_frame
+        assert frame.is_extended_id == (which == "bench") and not frame.is_remote_frame
         decoded = rx.decode(frame)
         assert decoded is not None and decoded.name == message.name and decoded.node_id == 7
         assert decoded.bus == which
@@ -381,7 +394,7 @@ def test_reject_nan_parameter(drive_db: Database) -> None:
 def test_reject_unknown_command_and_ignore_others() -> None:
     rx = Codec(1)
     assert _kind(rx, _raw(1 << 5 | 0x1E)) == "unknown"
-    assert _kind(rx, _raw(BENCH_FLAG | 1 << 5 | 0x1E)) == "unknown"
+    assert _kind(rx, can.Message(arbitration_id=BENCH_BASE | 1 << 5 | 0x1E, data=bytes(8))) == "unknown"
     other_node = Codec(2).encode("Command", Controlword=6)
     assert rx.decode(other_node) is None
     assert rx.decode(can.Message(arbitration_id=0x21, data=bytes(8), is_extended_id=True)) is None
@@ -398,7 +411,8 @@ def test_check_e2e_separately() -> None:
     assert rx.check_e2e(frame) is E2EStatus.REPEATED
     assert rx.check_e2e(_setpoint(tx)) is E2EStatus.OK
     with pytest.raises(ConfigError):
-        rx.check_e2e(tx.encode("BenchSync", Ticks=10, Sequence=1))  # bench frames are not protected
+        rx.check_e2e(tx.encode("BenchSyncDone", Sequence=1, DriveTimeUs=0))  # drive-sent: not protected
+    assert rx.check_e2e(tx.encode("BenchSync", Ticks=10, Sequence=1)) is E2EStatus.INITIAL
 
 
 def test_missing_dbc_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -412,8 +426,8 @@ def test_missing_dbc_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path:
 
 def test_frame_id_helpers() -> None:
     assert frame_id_for(0x03, 5) == 0xA3
-    assert frame_id_for(0x410, 31) == 0x7F0
-    assert split_frame_id(0x7F0) == (31, 0x410)
+    assert frame_id_for(BENCH_BASE | 0x10, 31) == 0x1BE083F0
+    assert split_frame_id(0x1BE083F0) == (31, BENCH_BASE | 0x10)
     with pytest.raises(ConfigError):
         frame_id_for(0x03, 0)
 
@@ -429,14 +443,15 @@ def test_node_dbc_written_and_decodes_without_mask(tmp_path: Path) -> None:
     frame = Codec(3).encode("SpeedSetpoint", SpeedRef=-12.5, AccelFeedForward=100)
     assert node_db.decode_message(frame.arbitration_id, frame.data)["SpeedRef"] == -12.5
     bench = database_for_node(3, "bench")
-    assert bench.get_message_by_name("BenchStatus").frame_id == 0x400 | 3 << 5 | 0x10
+    assert bench.get_message_by_name("BenchStatus").frame_id == BENCH_BASE | 3 << 5 | 0x10
 
 
 def test_candump_log_decodes_with_cantools_cli(tmp_path: Path) -> None:
     codec = Codec(1)
     frames = [
         codec.encode("Heartbeat", State="OperationEnabled", FaultCode="None", Controller="PTASMSC_V2",
-                     AliveCounter=5, RxCrcErrors=0, RxCounterErrors=1, RxLengthErrors=0, RxRangeErrors=0,
+                     AliveCounter=5, TargetReached=0, InternalLimitActive=0,
+                     RxCrcErrors=0, RxCounterErrors=1, RxLengthErrors=0, RxRangeErrors=0,
                      RxUnknownFrames=0),
         codec.encode("SpeedSetpoint", SpeedRef=200.0, AccelFeedForward=0),
         codec.encode("BenchLoad", LoadTorque=5.0, SineAmplitude=0.0, SineFrequency=0.0, SineEnable=0,
@@ -448,7 +463,7 @@ def test_candump_log_decodes_with_cantools_cli(tmp_path: Path) -> None:
             frame.timestamp = 1_700_000_000.0 + i * 0.01
             logger.on_message_received(frame)
     text = log.read_text()
-    assert "021#" in text and "423#" in text and "#R" not in text
+    assert "021#" in text and "1BE08023#" in text and "#R" not in text
 
     def decode(dbc: str, mask: int) -> str:
         result = subprocess.run(
@@ -460,10 +475,11 @@ def test_candump_log_decodes_with_cantools_cli(tmp_path: Path) -> None:
     drive_only = decode("drive.dbc", 0x1F).splitlines()[:2]
     assert "Heartbeat(State: OperationEnabled" in drive_only[0] and "Controller: PTASMSC_V2" in drive_only[0]
     assert "SpeedSetpoint(" in drive_only[1] and "SpeedRef: 200.0 rad/s" in drive_only[1]
-    # 0x41F keeps the bench bit: drive.dbc leaves bench frames alone, bench.dbc decodes them
+    # 0x1FFFFC1F clears only the node bits: drive.dbc leaves bench frames alone, bench.dbc decodes them
     mixed = decode("drive.dbc", LOG_FRAME_ID_MASK).splitlines()
     assert "SpeedSetpoint(" in mixed[1] and "Unknown frame id" in mixed[2]
-    assert "BenchLoad(LoadTorque: 5.0 Nm" in decode("bench.dbc", LOG_FRAME_ID_MASK).splitlines()[2]
+    bench_line = decode("bench.dbc", LOG_FRAME_ID_MASK).splitlines()[2]
+    assert "BenchLoad(" in bench_line and "LoadTorque: 5.0 Nm" in bench_line
 
 
 def test_cantools_monitor_has_a_frame_id_mask() -> None:

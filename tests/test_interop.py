@@ -8,7 +8,7 @@ telemetry the original drive logged. (test_udp_multicast.py also replays with ``
 across processes, inside a private network namespace.)
 
 ``cantools monitor`` needs a terminal and a live bus, so it is not run here; the command is
-``python -m cantools monitor -m 0x41F -i socketcan -c vcan0 dbc/drive.dbc``.
+``python -m cantools monitor -m 0x1FFFFC1F -i socketcan -c vcan0 dbc/drive.dbc``.
 """
 
 from __future__ import annotations
@@ -59,9 +59,9 @@ def logged_run(tmp_path_factory) -> dict:
 
 @functools.lru_cache(maxsize=4)
 def _decode(dbc: Path, log: Path) -> list[str]:
-    """``python -m cantools decode --single-line -m 0x41F <dbc> < <log>``, one output line per frame."""
+    """``python -m cantools decode --single-line -m 0x1FFFFC1F <dbc> < <log>``, one output line per frame."""
     with log.open("rb") as stdin:
-        proc = subprocess.run([str(PYTHON), "-m", "cantools", "decode", "--single-line", "-m", "0x41F", str(dbc)],
+        proc = subprocess.run([str(PYTHON), "-m", "cantools", "decode", "--single-line", "-m", "0x1FFFFC1F", str(dbc)],
                               stdin=stdin, capture_output=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr.decode()
     return proc.stdout.decode().splitlines()
@@ -74,9 +74,9 @@ def test_cantools_decodes_the_log_with_the_frame_id_mask(logged_run):
     for name in ("Heartbeat", "Command", "SpeedSetpoint", "ControllerSelect", "ParamRequest", "ParamResponse",
                  "TelemetrySpeed", "TelemetryCurrent", "TelemetryVoltage", "TelemetryTime", "McuStatus"):
         assert name in names, name
-    # with -m 0x41F the drive database leaves the bench frames (0x4xx) alone
+    # with -m 0x1FFFFC1F the drive database leaves the (29-bit) bench frames alone
     unknown = [line for line in lines if "Unknown frame id" in line]
-    assert unknown and all(re.search(r" 4[0-9A-F]{2}#", line) for line in unknown)
+    assert unknown and all(re.search(r" 1BE08[0-9A-F]{3}#", line) for line in unknown)
     bench = {m.group(1) for line in _decode(BENCH_DBC, logged_run["log"])
              if (m := re.search(r" :: (\w+)\(", line))}
     assert {"BenchSync", "BenchSyncDone", "BenchStatus", "BenchNoise", "BenchCogging"} <= bench

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from firmware_sim.can_node.cia402 import Controlword, State
-from firmware_sim.can_node.database import Codec, load_bench_db, load_drive_db
+from firmware_sim.can_node.database import BENCH_BASE, Codec, frame_id_for, load_bench_db, load_drive_db
 from firmware_sim.can_node.e2e import e2e_p01_crc
 from firmware_sim.can_node.node import NodeCfg
 from firmware_sim.config import DriveCfg
@@ -346,7 +346,7 @@ def _unknown_cmd(rig):
 
 
 def _unknown_bench_cmd(rig):
-    return can.Message(arbitration_id=0x400 | 1 << 5 | 0x1E, data=bytes(8), dlc=8, is_extended_id=False)
+    return can.Message(arbitration_id=BENCH_BASE | 1 << 5 | 0x1E, data=bytes(8), dlc=8, is_extended_id=True)
 
 
 BAD_INPUTS = {
@@ -478,9 +478,9 @@ def test_frames_for_other_nodes_are_ignored_and_not_counted(node_rig):
 def _known_ids(node_id: int):
     """(protected host→drive ids, drive/bench→host ids, host→bench ids) of one node, from the DBCs."""
     protected, tx, bench_rx = set(), set(), set()
-    for db, bench in ((load_drive_db(), False), (load_bench_db(), True)):
+    for db in (load_drive_db(), load_bench_db()):
         for m in db.messages:
-            fid = (0x400 if bench else 0) | node_id << 5 | (m.frame_id & 0x1F)
+            fid = frame_id_for(m.frame_id, node_id)
             names = {s.name for s in m.signals}
             if "Host" in m.senders:
                 (protected if {"Crc", "Counter"} <= names else bench_rx).add(fid)
@@ -494,8 +494,7 @@ def _flood_frame(r: random.Random, node_id: int, protected: set, bench_rx: set) 
         fid = node_id << 5 | r.randrange(32)          # one of this node's drive ids
     else:
         fid = r.randrange(0x800)                      # anywhere, including other nodes and bench ids
-        while fid in bench_rx:  # the bench frames carry no E2E by design: a random one is a valid command
-            fid = r.randrange(0x800)
+
     if r.random() < 0.1:
         return can.Message(arbitration_id=fid, is_remote_frame=True, dlc=r.randrange(9), is_extended_id=False)
     dlc = 8 if r.random() < 0.6 else r.randrange(8)
@@ -510,8 +509,8 @@ def _flood_frame(r: random.Random, node_id: int, protected: set, bench_rx: set) 
 def _expected_class(msg: can.Message, node_id: int, protected: set, tx: set, bench_rx: set) -> str | None:
     """Independent model of the receive checks (DBC ids, E2E layout): the error class, or None if ignored."""
     fid = msg.arbitration_id
-    if (fid >> 5) & 0x1F != node_id:
-        return None
+    if fid > 0x3FF or (fid >> 5) & 0x1F != node_id:
+        return None  # 11-bit ids above 0x3FF belong to nobody here (the bench is on 29-bit ids)
     if fid in tx:
         return None  # a frame with one of the node's own ids (what udp_multicast echoes)
     if fid not in protected and fid not in bench_rx:

@@ -326,7 +326,7 @@ t_end_s = 30.0
 metrics = ["tracking_std_rad_s"]
 """
 
-_CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) virtual0 ([0-9A-F]{3})#([0-9A-F]{16}) [RT]$")
+_CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) virtual0 ([0-9A-F]{3}|[0-9A-F]{8})#([0-9A-F]{16}) [RT]$")
 
 
 def test_ctrl_c_brings_the_drive_down_and_leaves_a_complete_log(tmp_path):

@@ -8,7 +8,7 @@
 
 from firmware_sim.can_node.busload import bus_load, frame_bits_worst_case
 from firmware_sim.can_node.database import (
-    BENCH_FLAG,
+    BENCH_BASE,
     LOG_FRAME_ID_MASK,
     NODE_SHIFT,
     Codec,
@@ -25,16 +25,17 @@ from firmware_sim.can_node.database import (
     split_frame_id,
     write_node_dbc,
 )
-from firmware_sim.can_node.e2e import E2EChecker, E2EStatus, crc8_j1850, e2e_p01_crc, protect
+from firmware_sim.can_node.e2e import E2EChecker, E2EReceiver, E2EStatus, crc8_j1850, e2e_p01_crc, protect
 
 __all__ = [
-    "BENCH_FLAG",
+    "BENCH_BASE",
     "LOG_FRAME_ID_MASK",
     "NODE_SHIFT",
     "Codec",
     "DbcNotFound",
     "Decoded",
     "E2EChecker",
+    "E2EReceiver",
     "E2EStatus",
     "EncodeError",
     "FrameError",

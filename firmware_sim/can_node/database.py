@@ -5,8 +5,11 @@ from them, and nothing here packs signal bytes by hand (only the E2E CRC byte is
 :mod:`firmware_sim.can_node.e2e`).
 
 Frame ids: every message is defined at node 0. A drive at node ``N`` (1..31) sends and receives drive
-messages at ``N << 5 | cmd`` and bench messages at ``0x400 | N << 5 | cmd``. :func:`database_for_node`
-and :func:`write_node_dbc` give a copy with the ids of one node filled in, for tools that cannot mask.
+messages at the 11-bit id ``N << 5 | cmd`` and bench messages at the 29-bit id
+``BENCH_BASE | N << 5 | cmd`` (``BENCH_BASE`` = 0x1BE08000): no bench frame can be taken for a CANopen
+service (11-bit, 0x000-0x7FF) or a drive frame, even by a tool that ignores the IDE bit.
+:func:`database_for_node` and :func:`write_node_dbc` give a copy with the ids of one node filled in, for
+tools that cannot mask.
 """
 
 from __future__ import annotations
@@ -23,12 +26,12 @@ import cantools
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 
-from firmware_sim.can_node.e2e import E2EChecker, E2EStatus, next_counter, protect
+from firmware_sim.can_node.e2e import E2EReceiver, E2EStatus, next_counter, protect
 from firmware_sim.errors import ConfigError, DriveError
 
 __all__ = [
+    "BENCH_BASE",
     "BENCH_DBC",
-    "BENCH_FLAG",
     "CMD_MASK",
     "DBC_DIR",
     "DLC",
@@ -62,10 +65,11 @@ NODE_SHIFT = 5
 CMD_MASK = 0x1F
 """Command bits of a frame id."""
 NODE_MASK = 0x1F << NODE_SHIFT
-BENCH_FLAG = 0x400
-"""Set in every bench frame id; never in a drive frame id."""
-LOG_FRAME_ID_MASK = BENCH_FLAG | CMD_MASK
-"""``cantools decode -m 0x41F``: ignores the node bits, keeps drive and bench frames apart."""
+BENCH_BASE = 0x1BE08000
+"""29-bit id of the bench messages at node 0 (``| node << 5 | cmd``); its low 16 bits (0x8000 | ...)
+are the E2E Data ID of a bench frame, never equal to a drive frame's Data ID (0x021..0x3FF)."""
+LOG_FRAME_ID_MASK = 0x1FFFFC1F
+"""``cantools decode -m 0x1FFFFC1F``: clears only the node bits, keeps drive and bench frames apart."""
 NODE_ID_MIN, NODE_ID_MAX = 1, 31
 DLC = 8
 """Every frame of both databases carries exactly 8 data bytes."""
@@ -178,7 +182,7 @@ def load_drive_db() -> Database:
 
 
 def load_bench_db() -> Database:
-    """Load ``dbc/bench.dbc`` (messages at node 0, ids ``0x400 | cmd``), strictly checked.
+    """Load ``dbc/bench.dbc`` (messages at node 0, 29-bit ids ``BENCH_BASE | cmd``), strictly checked.
 
     :raises DbcNotFound: if the file is missing.
     """
@@ -197,7 +201,7 @@ def frame_id_for(base_id: int, node_id: int) -> int:
 
 
 def split_frame_id(frame_id: int) -> tuple[int, int]:
-    """``(node_id, base_id)`` of an 11-bit frame id; ``base_id`` is the id at node 0."""
+    """``(node_id, base_id)`` of a drive (11-bit) or bench (29-bit) frame id; ``base_id`` is the id at node 0."""
     return (frame_id & NODE_MASK) >> NODE_SHIFT, frame_id & ~NODE_MASK
 
 
@@ -254,7 +258,7 @@ class Codec:
     drive_db, bench_db : Database, optional
         Databases at node 0; loaded from ``dbc/`` when not given.
     max_delta_counter : int
-        ``MaxDeltaCounterInit`` of the receive-side E2E checkers (see :class:`~.e2e.E2EChecker`).
+        Largest accepted E2E counter step of the receivers (see :class:`~.e2e.E2EReceiver`).
 
     Sending: :meth:`encode` owns the E2E counter of each protected message (0..14, wrapping) and writes
     the CRC. Receiving: :meth:`decode` checks length, E2E (one checker per message and node) and ranges,
@@ -267,24 +271,26 @@ class Codec:
         self.drive_db = drive_db if drive_db is not None else load_drive_db()
         self.bench_db = bench_db if bench_db is not None else load_bench_db()
         self._max_delta_counter = max_delta_counter
-        E2EChecker(0, max_delta_counter)  # validate now, not on the first frame
+        E2EReceiver(0, max_delta_counter)  # validate now, not on the first frame
         self._by_name: dict[str, _Entry] = {}
         self._by_base_id: dict[int, _Entry] = {}
         for db, bus in ((self.drive_db, "drive"), (self.bench_db, "bench")):
             for message in db.messages:
                 entry = _entry(message, bus)  # type: ignore[arg-type]
                 base = message.frame_id
-                expected_flag = BENCH_FLAG if bus == "bench" else 0
-                if message.is_extended_frame or base & NODE_MASK or base & BENCH_FLAG != expected_flag:
+                ok = (message.is_extended_frame and base & ~CMD_MASK == BENCH_BASE) if bus == "bench" else (
+                    not message.is_extended_frame and base & ~CMD_MASK == 0)
+                if not ok:
                     raise ConfigError(
-                        f'message "{message.name}" ({bus}.dbc) must be defined at node 0 with a standard id '
-                        f"{'0x400 | cmd' if bus == 'bench' else 'cmd'}, got {base:#x}")
+                        f'message "{message.name}" ({bus}.dbc) must be defined at node 0 with '
+                        f"{'the 29-bit id BENCH_BASE | cmd' if bus == 'bench' else 'the 11-bit id cmd'}, "
+                        f"got {base:#x}")
                 if message.name in self._by_name or base in self._by_base_id:
                     raise ConfigError(f'message "{message.name}" ({base:#x}) is defined twice')
                 self._by_name[message.name] = entry
                 self._by_base_id[base] = entry
         self._tx_counter: dict[str, int] = {}
-        self._checkers: dict[tuple[str, int], E2EChecker] = {}
+        self._checkers: dict[tuple[str, int], E2EReceiver] = {}
 
     @property
     def node_id(self) -> int:
@@ -350,12 +356,12 @@ class Codec:
             raise EncodeError(f'cannot encode "{name}": {exc}') from None
         fid = frame_id_for(entry.message.frame_id, self._node_id)
         if entry.protected:
-            data = protect(fid, data, int(counter))
+            data = protect(fid & 0xFFFF, data, int(counter))
             if forced_crc is not None:
                 data = bytes((int(forced_crc) & 0xFF,)) + data[1:]  # type: ignore[arg-type]
             if advance:
                 self._tx_counter[name] = next_counter(int(counter))
-        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, dlc=DLC,
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=entry.bus == "bench", dlc=DLC,
                            is_remote_frame=False, is_fd=False, is_rx=False)
 
     def encode_saturated(self, name: str, /, **signals: int | float | str) -> can.Message:
@@ -378,23 +384,32 @@ class Codec:
         return self.encode(name, **clamped)
 
     def _classify(self, msg: can.Message) -> tuple[_Entry, int] | None:
-        if msg.is_error_frame or msg.is_extended_id:
+        if not self.addressed_to_node(msg):
             return None
         fid = msg.arbitration_id
-        node, base = split_frame_id(fid)
-        if node != self._node_id:
-            return None
+        base = split_frame_id(fid)[1]
         entry = self._by_base_id.get(base)
         if entry is None:
             raise FrameError("unknown", fid, f"command {base & CMD_MASK:#04x} is not defined in "
-                             f"{'bench' if base & BENCH_FLAG else 'drive'}.dbc", node_id=node)
+                             f"{'bench' if msg.is_extended_id else 'drive'}.dbc", node_id=self._node_id)
         return entry, fid
 
+    @staticmethod
+    def is_bench_frame(msg: can.Message) -> bool:
+        """The frame has a bench id (29-bit ``BENCH_BASE | node << 5 | cmd``), of any node."""
+        return msg.is_extended_id and msg.arbitration_id & ~(NODE_MASK | CMD_MASK) == BENCH_BASE
+
     def addressed_to_node(self, msg: can.Message) -> bool:
-        """Acceptance filter: the frame's id carries this node (drive or bench), whatever its command."""
-        if msg.is_error_frame or msg.is_extended_id:
+        """Acceptance filter: a drive (11-bit) or bench (29-bit) id of this node, whatever its command."""
+        if msg.is_error_frame:
             return False
-        return split_frame_id(msg.arbitration_id)[0] == self._node_id
+        fid = msg.arbitration_id
+        if msg.is_extended_id:
+            if fid & ~(NODE_MASK | CMD_MASK) != BENCH_BASE:
+                return False
+        elif fid > 0x3FF:
+            return False
+        return (fid & NODE_MASK) >> NODE_SHIFT == self._node_id
 
     def decode(self, msg: can.Message, *, e2e: bool = True) -> Decoded | None:
         """Decode a received frame addressed to this node.
@@ -449,12 +464,12 @@ class Codec:
     def _raw_decode(entry: _Entry, data: bytes) -> dict[str, int | float]:
         return entry.message.decode(data, decode_choices=False, allow_truncated=False)  # type: ignore[return-value]
 
-    def _checker(self, name: str) -> E2EChecker:
+    def _checker(self, name: str) -> E2EReceiver:
         key = (name, self._node_id)
         checker = self._checkers.get(key)
         if checker is None:
             fid = frame_id_for(self._by_name[name].message.frame_id, self._node_id)
-            checker = self._checkers[key] = E2EChecker(fid, self._max_delta_counter)
+            checker = self._checkers[key] = E2EReceiver(fid & 0xFFFF, self._max_delta_counter)
         return checker
 
     def check_e2e(self, item: Decoded | can.Message) -> E2EStatus:

@@ -21,6 +21,7 @@ __all__ = [
     "COUNTER_MAX",
     "E2EChecker",
     "E2EGenericStatus",
+    "E2EReceiver",
     "E2EStatus",
     "crc8_h2f",
     "crc8_j1850",
@@ -282,3 +283,99 @@ class E2EChecker:
                 self.last_valid_counter = counter
             self.status = E2EStatus.WRONGSEQUENCE
         return self.status
+
+
+@dataclass(slots=True)
+class E2EReceiver:
+    """The drive's Profile 1 receiver for one Data ID: counter rules that resynchronise at once.
+
+    :class:`E2EChecker` is ``E2E_P01Check`` as AUTOSAR specifies it: it is meant to be called once per
+    *expected* reception cycle and widens its counter window by one per call, so a receiver that calls
+    it per *received* frame needs up to 12 frames to accept a sender again after a gap. The drive's
+    senders are event-driven (a Command on change, at least every 50 ms), so the drive judges each frame
+    against the last frame it took (``last``) and the last frame it rejected as out of sequence
+    (``candidate``). Deltas are modulo 15 (counters 0..14); MaxDeltaCounter is ``max_delta_counter``.
+
+    =====================================  ==============  ========  ====================================
+    counter                                status          accepted  afterwards
+    =====================================  ==============  ========  ====================================
+    first frame after power-up             INITIAL         yes       last = counter
+    last + 1                               OK              yes       last = counter, no candidate
+    last + 2 .. last + MaxDeltaCounter     OKSOMELOST      yes       last = counter (``lost_data`` = Δ−1)
+    last + 0                               REPEATED        no        unchanged
+    candidate + 1 .. + MaxDeltaCounter     SYNC            yes       last = counter, no candidate
+    anything else                          WRONGSEQUENCE   no        candidate = counter
+    15                                     INPUTERR_WRONG  no        unchanged (status too)
+    CRC wrong                              WRONGCRC        no        unchanged
+    =====================================  ==============  ========  ====================================
+
+    So after a gap of any length, or a sender that restarts its counter at 0, exactly one frame is
+    rejected (it becomes the candidate, the next one is in sequence with it); a single stray frame
+    from another sender costs the real sender nothing (its next frame is still in sequence with
+    ``last``).
+
+    Parameters
+    ----------
+    data_id : int
+        16-bit Data ID (the frame id, or its low 16 bits for 29-bit bench ids).
+    max_delta_counter : int
+        MaxDeltaCounter, 1..14: the largest accepted counter step (1 accepts no loss).
+    """
+
+    data_id: int
+    max_delta_counter: int = 2
+    status: E2EStatus = field(default=E2EStatus.NONEWDATA, init=False)
+    last_valid_counter: int = field(default=0, init=False)
+    lost_data: int = field(default=0, init=False)
+    candidate: int | None = field(default=None, init=False)
+    _first: bool = field(default=True, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.data_id <= 0xFFFF:
+            raise ConfigError(f"E2E Data ID must be 0..0xFFFF, got {self.data_id:#x}")
+        value = self.max_delta_counter
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= COUNTER_MAX:
+            raise ConfigError(f"E2E receiver max_delta_counter must be 1..{COUNTER_MAX}, got {value!r}")
+
+    def reset(self) -> None:
+        """Forget the sequence: the next good frame is INITIAL."""
+        self.status = E2EStatus.NONEWDATA
+        self.last_valid_counter = 0
+        self.lost_data = 0
+        self.candidate = None
+        self._first = True
+
+    def _delta(self, counter: int, reference: int) -> int:
+        return (counter - reference) % (COUNTER_MAX + 1)
+
+    def check(self, payload: bytes) -> E2EStatus:
+        """Judge one received payload; returns (and keeps) its status."""
+        counter = read_counter(payload)
+        if counter > COUNTER_MAX:
+            return E2EStatus.INPUTERR_WRONG
+        if payload[0] != e2e_p01_crc(self.data_id, payload):
+            self.status = E2EStatus.WRONGCRC
+            return self.status
+        if self._first:
+            self._first = False
+            self._take(counter, 0)
+            self.status = E2EStatus.INITIAL
+            return self.status
+        delta = self._delta(counter, self.last_valid_counter)
+        if delta == 0:
+            self.status = E2EStatus.REPEATED
+        elif delta <= self.max_delta_counter:
+            self._take(counter, delta - 1)
+            self.status = E2EStatus.OK if delta == 1 else E2EStatus.OKSOMELOST
+        elif self.candidate is not None and 1 <= self._delta(counter, self.candidate) <= self.max_delta_counter:
+            self._take(counter, 0)
+            self.status = E2EStatus.SYNC
+        else:
+            self.candidate = counter
+            self.status = E2EStatus.WRONGSEQUENCE
+        return self.status
+
+    def _take(self, counter: int, lost: int) -> None:
+        self.last_valid_counter = counter
+        self.lost_data = lost
+        self.candidate = None

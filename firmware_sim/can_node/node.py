@@ -24,10 +24,15 @@ from firmware_sim.can_node.e2e import e2e_p01_crc
 from firmware_sim.can_node.pacing import SyncRequest
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from firmware_sim.core import (
+    ERROR_CLASSES as ERROR_CLASSES_CORE,
+)
+from firmware_sim.core import (
+    INFO_CLASSES,
     CoreCfg,
     DriveCore,
     Emergency,
     Event,
+    LimitChanged,
     ParamError,
     ParamStatus,
     State,
@@ -48,6 +53,13 @@ WATCHDOG_FEEDERS = frozenset({"Command", "SpeedSetpoint"})
 """DBC messages whose valid frames feed the core's watchdog (its ``controlword`` and ``velocity_target``
 streams)."""
 
+DIAG_CLASSES: tuple[str, ...] = (*ERROR_CLASSES_CORE, *INFO_CLASSES)
+"""Counters 0x0100 + i of ``DiagRequest``: the core's error classes, then its info classes."""
+DIAG_TOTALS = {0x0001: "accepted frames", 0x0002: "transmit errors", 0x0003: "slice overruns",
+               0x0004: "late slices", 0x0005: "slices run"}
+DIAG_DRIVE_BASE, DIAG_BENCH_BASE, DIAG_CLASS_BASE = 0x0200, 0x0300, 0x0100
+"""0x0200 + cmd: accepted frames of drive message cmd; 0x0300 + cmd: of bench message cmd."""
+
 
 @dataclass(frozen=True, slots=True)
 class NodeCfg(CoreCfg):
@@ -57,9 +69,14 @@ class NodeCfg(CoreCfg):
     ----------
     node_id : int
         1..31.
+    bench : bool
+        Serve the emulated bench (``dbc/bench.dbc``). False (``pmsm-drive --no-bench``): every bench frame
+        is ignored and counted (``bench_disabled``) and ``BenchStatus`` is not sent, so only the drive's
+        protocol is on the bus (lockstep needs the bench's SYNC, so such a drive runs in real time).
     """
 
     node_id: int = 1
+    bench: bool = True
 
     def __post_init__(self) -> None:
         CoreCfg.__post_init__(self)
@@ -97,6 +114,7 @@ class DriveNode:
         self.tx_errors = 0
         self._tx_names = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                           if not {"Drive", "Bench"}.isdisjoint(m.senders)}
+        self._bench_names = {m.name for m in self.codec.bench_db.messages}
         self.core.counters.accepted.update(dict.fromkeys(
             (m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
              if m.name not in self._tx_names), 0))
@@ -112,6 +130,8 @@ class DriveNode:
         slice_ms = self.core.slice_s * 1e3
         schedule = []
         for name in sorted(self._tx_names):
+            if name in self._bench_names and not self.cfg.bench:
+                continue
             cycle_ms = self.codec.message(name).cycle_time
             if not cycle_ms:
                 continue
@@ -186,6 +206,10 @@ class DriveNode:
 
         Returns a :class:`SyncRequest` for a valid lockstep ``BenchSync`` (the pacing loop runs it).
         """
+        if not self.cfg.bench and self.codec.is_bench_frame(msg):
+            if self.codec.addressed_to_node(msg):
+                self.core.counters.error("bench_disabled")
+            return None
         try:
             decoded = self.codec.decode(msg)
         except FrameError as exc:
@@ -246,6 +270,33 @@ class DriveNode:
         self._send("ParamResponse", Status=int(status), Op=op if op in (1, 2) else 1, Index=index,
                    Value=float(np.float32(current)))
 
+    def _on_DiagRequest(self, s: dict) -> None:
+        index = int(s["Index"])
+        value = self.diagnostic(index)
+        self._send("DiagResponse", Index=index, Status=int(value is None), Value=value or 0)
+
+    def diagnostic(self, index: int) -> int | None:
+        """32-bit diagnostic counter ``index`` (table in dbc/README.md), None if there is none."""
+        c = self.core.counters
+        totals = {0x0001: c.accepted_total, 0x0002: self.tx_errors, 0x0003: self.core.overruns,
+                  0x0004: self.core.late_slices, 0x0005: self.core.slices}
+        if index in totals:
+            return totals[index] % (1 << 32)
+        if DIAG_CLASS_BASE <= index < DIAG_CLASS_BASE + len(DIAG_CLASSES):
+            return c.errors[DIAG_CLASSES[index - DIAG_CLASS_BASE]]
+        for base, db in ((DIAG_DRIVE_BASE, self.codec.drive_db), (DIAG_BENCH_BASE, self.codec.bench_db)):
+            if base <= index < base + 0x20:
+                for m in db.messages:
+                    if m.frame_id & 0x1F == index - base and m.name in c.accepted:
+                        return c.accepted[m.name]
+        return None
+
+    def _on_BenchSync(self, s: dict) -> bool:
+        if int(s["Ticks"]) % self.core.slice_ticks:
+            self.core.counters.error("sync")  # a partial slice would run without supervision: refused
+            return False
+        return True
+
     def _on_BenchLoad(self, s: dict) -> None:
         self.core.bench.set_load(float(s["LoadTorque"]), float(s["SineAmplitude"]), float(s["SineFrequency"]),
                                  bool(int(s["SineEnable"])), bool(int(s["SinePhaseReset"])))
@@ -266,6 +317,8 @@ class DriveNode:
                        FaultCode=event.fault_code, DriveTimeMs=(event.time_us // 1000) & 0xFFFFFFFF)
         elif isinstance(event, StateChanged):
             self._send_heartbeat(event.state)
+        elif isinstance(event, LimitChanged):
+            self.send_heartbeat()
 
     def run_slice(self) -> None:
         """Run one slice of ticks, then supervise and send the telemetry that is due."""
@@ -323,7 +376,9 @@ class DriveNode:
     def _heartbeat(self, state: State) -> dict[str, float | int]:
         self._alive = (self._alive + 1) % 16
         errors = self.core.counters.errors
-        values: dict[str, float | int] = {"State": int(state), "FaultCode": self.core.fault_code,
+        values: dict[str, float | int] = {"State": int(state), "TargetReached": int(self.core.target_reached),
+                                          "InternalLimitActive": int(self.core.internal_limit),
+                                          "FaultCode": self.core.fault_code,
                                           "Controller": CONTROLLER_NAMES.index(self.drive.controller),
                                           "AliveCounter": self._alive}
         for kind, signal in _HEARTBEAT_COUNTER_SIGNALS.items():

@@ -32,6 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime only: drive seconds per wall second (e.g. 0.1 on a slow machine)")
     p.add_argument("--watchdog-ms", type=float, default=100.0, help="command watchdog timeout (default 100 ms)")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="ptasmsc-v2", help="controller at power-up")
+    p.add_argument("--no-bench", action="store_true",
+                   help="serve only the drive's protocol (dbc/drive.dbc): ignore and count every bench frame "
+                   "(dbc/bench.dbc) and send no BenchStatus; needs --pacing realtime (lockstep runs on the "
+                   "bench's SYNC)")
     add_set_option(p)
     p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
     return p
@@ -43,9 +47,11 @@ def node_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if not args.time_scale > 0:
         parser.error(f"--time-scale must be > 0, got {args.time_scale}")
+    if args.no_bench and args.pacing == "lockstep":
+        parser.error("--no-bench needs --pacing realtime: lockstep time advances only on the bench's BenchSync")
     try:
         cfg = replace(DriveCfg(), **dict(args.settings))
-        node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
+        node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3, bench=not args.no_bench)
     except (ConfigError, TypeError) as exc:
         parser.error(str(exc))
     bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
