@@ -76,6 +76,24 @@ def meta_path(log_path: Path) -> Path:
     return log_path.with_name(log_path.name + ".meta.json")
 
 
+_MAX_SLOPE = 30_000.0
+"""|SpeedSetpoint.AccelFeedForward| the DBC allows (rad/s²)."""
+
+
+def _slice_slope(ref: np.ndarray, rate: np.ndarray, j: int, slice_s: float) -> float:
+    """Slope (rad/s²) to send with the reference of slice j: the drive interpolates ref[j] + slope·τ.
+
+    On a ramp (rate at the slice start or end not 0) it is the secant to the next slice start, so a ramp
+    that starts or ends inside the slice is reproduced at the slice ends; otherwise (a constant, or a
+    step, whose secant would be an impulse) it is the profile's rate.
+    """
+    if (rate[j] or rate[j + 1]) and j + 1 < len(ref):
+        secant = (float(ref[j + 1]) - float(ref[j])) / slice_s
+        if abs(secant) <= _MAX_SLOPE:
+            return secant
+    return float(rate[j])
+
+
 class Supervisor:
     """Host end of one drive on one bus.
 
@@ -280,9 +298,9 @@ class Supervisor:
         for k in range(n):
             j = k % _PROFILE_CHUNK
             if j == 0:  # the profile is evaluated a chunk at a time: memory stays flat on long runs
-                t = np.arange(k, min(n, k + _PROFILE_CHUNK)) * self.cfg.slice_s
+                t = np.arange(k, min(n, k + _PROFILE_CHUNK) + 1) * self.cfg.slice_s  # + the next slice start
                 ref, rate, load = scenario_inputs(sc, t)
-            setpoint = (round(float(ref[j]), 3), int(round(float(rate[j]))))
+            setpoint = (round(float(ref[j]), 3), int(round(_slice_slope(ref, rate, j, self.cfg.slice_s))))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
                 last_setpoint, last_setpoint_k = setpoint, k

@@ -155,7 +155,6 @@ class DriveCore:
         self.overruns = 0
         self.late_slices = 0
         self._slice_wall_s: deque[float] = deque(maxlen=100)
-        self._tick_offsets = np.arange(cfg.slice_ticks) * drive.cfg.T_s
         self.params = ParamTable(bridge_on=lambda: self.drive.enabled)
         self._bind_params()
         self.drive.disable()
@@ -312,9 +311,8 @@ class DriveCore:
         start, slope = self._slice_reference()
         started = self._clock()
         start_tick = self.drive.ticks
-        ref = start if slope == 0.0 else start + slope * self._tick_offsets
-        try:
-            self.drive.run(self.cfg.slice_ticks, ref, slope, self.bench.load_base_nm)
+        try:  # a scalar reference is interpolated per tick: start + slope·k·T_s
+            self.drive.run(self.cfg.slice_ticks, float(start), float(slope), self.bench.load_base_nm)
         except SimulationDivergedError:
             self.drive.disable()
             self.drive.reset_plant()  # the emulated world restarts at rest; the fault tells the host
