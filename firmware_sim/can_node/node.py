@@ -24,17 +24,18 @@ from firmware_sim.can_node.e2e import e2e_p01_crc
 from firmware_sim.can_node.pacing import SyncRequest
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from firmware_sim.core import (
-    ERROR_CLASSES as ERROR_CLASSES_CORE,
-)
-from firmware_sim.core import (
+    ERROR_CLASSES,
     INFO_CLASSES,
+    Access,
     CoreCfg,
     DriveCore,
     Emergency,
     Event,
     LimitChanged,
     ParamError,
+    ParamSpec,
     ParamStatus,
+    SdoAbort,
     State,
     StateChanged,
     is_safer_command,
@@ -53,7 +54,13 @@ WATCHDOG_FEEDERS = frozenset({"Command", "SpeedSetpoint"})
 """DBC messages whose valid frames feed the core's watchdog (its ``controlword`` and ``velocity_target``
 streams)."""
 
-DIAG_CLASSES: tuple[str, ...] = (*ERROR_CLASSES_CORE, *INFO_CLASSES)
+TELEMETRY_PERIOD_PARAMS = {"Heartbeat": 0x0050, "TelemetrySpeed": 0x0051, "TelemetryCurrent": 0x0052,
+                           "TelemetryVoltage": 0x0053, "TelemetryTime": 0x0054, "McuStatus": 0x0055,
+                           "BenchStatus": 0x0056}
+"""Parameter index of each cyclic message's period (ms, 0 = off, a whole number of 1 ms slices; any time)."""
+TELEMETRY_PERIOD_MAX_MS = 60_000.0
+
+DIAG_CLASSES: tuple[str, ...] = (*ERROR_CLASSES, *INFO_CLASSES)
 """Counters 0x0100 + i of ``DiagRequest``: the core's error classes, then its info classes."""
 DIAG_TOTALS = {0x0001: "accepted frames", 0x0002: "transmit errors", 0x0003: "slice overruns",
                0x0004: "late slices", 0x0005: "slices run"}
@@ -121,7 +128,8 @@ class DriveNode:
         self._handlers: dict[str, Callable[[dict], bool | None]] = {
             name: getattr(self, f"_on_{name}") for name in self.codec.message_names
             if hasattr(self, f"_on_{name}")}
-        self._cyclic = self._cyclic_schedule()
+        self._cyclic = dict(self._cyclic_schedule())
+        self._add_period_params()
         self.core.subscribe(self._on_event)
 
     # --- schedule ------------------------------------------------------------------------------
@@ -141,6 +149,26 @@ class DriveNode:
                                   f"{slice_ms:g} ms slice")
             schedule.append((name, int(round(period))))
         return schedule
+
+    def _add_period_params(self) -> None:
+        slice_ms = self.core.slice_s * 1e3
+        for name, index in TELEMETRY_PERIOD_PARAMS.items():
+            if name not in self._cyclic:
+                continue  # BenchStatus with the bench off
+            spec = ParamSpec(index, f"period_{name}_ms", "ms", Access.ANY_TIME, 0.0, TELEMETRY_PERIOD_MAX_MS,
+                             description=f"period of {name} (0 = off; a whole number of {slice_ms:g} ms slices)")
+
+            def read(name: str = name) -> float:
+                return self._cyclic[name] * slice_ms
+
+            def write(value: float, name: str = name, index: int = index) -> None:
+                slices = value / slice_ms
+                if abs(slices - round(slices)) > 1e-6:
+                    raise ParamError(index, SdoAbort.VALUE_RANGE,
+                                     f"period {value:g} ms is not a whole number of {slice_ms:g} ms slices")
+                self._cyclic[name] = int(round(slices))
+
+            self.core.add_param(spec, read, write)
 
     # --- the core's state, for callers of the face ----------------------------------------------
     @property
@@ -325,8 +353,8 @@ class DriveNode:
         self.core.run_slice(self._publish)
 
     def _publish(self, slice_number: int) -> None:
-        for name, period in self._cyclic:
-            if slice_number % period == 0:
+        for name, period in self._cyclic.items():
+            if period and slice_number % period == 0:
                 self._send_cyclic(name)
 
     def trip(self, code: int) -> None:
