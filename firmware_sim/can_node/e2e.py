@@ -296,20 +296,22 @@ class E2EReceiver:
     against the last frame it took (``last``) and the last frame it rejected as out of sequence
     (``candidate``). Deltas are modulo 15 (counters 0..14); MaxDeltaCounter is ``max_delta_counter``.
 
-    =====================================  ==============  ========  ====================================
-    counter                                status          accepted  afterwards
-    =====================================  ==============  ========  ====================================
-    first frame after power-up             INITIAL         yes       last = counter
-    last + 1                               OK              yes       last = counter, no candidate
-    last + 2 .. last + MaxDeltaCounter     OKSOMELOST      yes       last = counter (``lost_data`` = Δ−1)
-    last + 0                               REPEATED        no        unchanged
-    candidate + 1 .. + MaxDeltaCounter     SYNC            yes       last = counter, no candidate
-    anything else                          WRONGSEQUENCE   no        candidate = counter
-    15                                     INPUTERR_WRONG  no        unchanged (status too)
-    CRC wrong                              WRONGCRC        no        unchanged
-    =====================================  ==============  ========  ====================================
+    Checked in this order (the first row that matches):
 
-    So after a gap of any length, or a sender that restarts its counter at 0, exactly one frame is
+    ==========================================  ==============  ========  ===============================
+    counter                                     status          accepted  afterwards
+    ==========================================  ==============  ========  ===============================
+    15                                          INPUTERR_WRONG  no        unchanged (status too)
+    (CRC wrong)                                 WRONGCRC        no        unchanged
+    first frame after power-up                  INITIAL         yes       last = counter
+    last + 1                                    OK              yes       last = counter, no candidate
+    last + 2 .. last + MaxDeltaCounter          OKSOMELOST      yes       last = counter, lost = Δ − 1
+    candidate + 1 .. candidate + MaxDelta       SYNC            yes       last = counter, no candidate
+    last + 0                                    REPEATED        no        unchanged
+    anything else                               WRONGSEQUENCE   no        candidate = counter
+    ==========================================  ==============  ========  ===============================
+
+    So after a gap of any length, or a sender that restarts its counter at 0, at most one frame is
     rejected (it becomes the candidate, the next one is in sequence with it); a single stray frame
     from another sender costs the real sender nothing (its next frame is still in sequence with
     ``last``).
@@ -362,14 +364,14 @@ class E2EReceiver:
             self.status = E2EStatus.INITIAL
             return self.status
         delta = self._delta(counter, self.last_valid_counter)
-        if delta == 0:
-            self.status = E2EStatus.REPEATED
-        elif delta <= self.max_delta_counter:
+        if 1 <= delta <= self.max_delta_counter:
             self._take(counter, delta - 1)
             self.status = E2EStatus.OK if delta == 1 else E2EStatus.OKSOMELOST
         elif self.candidate is not None and 1 <= self._delta(counter, self.candidate) <= self.max_delta_counter:
             self._take(counter, 0)
             self.status = E2EStatus.SYNC
+        elif delta == 0:
+            self.status = E2EStatus.REPEATED
         else:
             self.candidate = counter
             self.status = E2EStatus.WRONGSEQUENCE

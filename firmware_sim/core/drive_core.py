@@ -42,6 +42,9 @@ class CoreCfg:
     """Standstill band: after the dwell the bridge opens only once |speed| is below this."""
     speed_limit_rad_s: float = 400.0
     velocity_window_rad_s: float = 1.0
+    landing_s: float = 0.020
+    """Halt, quick-stop and fault-reaction ramps end with the deceleration falling to 0 over this time
+    (constant jerk), so the speed comes to rest without crossing zero."""
     rx_fifo_depth: int = RX_FIFO_DEPTH
 
     def __post_init__(self) -> None:
@@ -336,11 +339,11 @@ class DriveCore:
         if self.state == State.OPERATION_ENABLED:
             if self.halt:
                 gen.hold_setpoint()
-                return gen.ramp_to(0.0, self.profile_decel)
+                return gen.ramp_to(0.0, self.profile_decel, self.cfg.landing_s)
             return gen.follow()
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
             gen.hold_setpoint()
-            return gen.ramp_to(0.0, self.quick_stop_decel)
+            return gen.ramp_to(0.0, self.quick_stop_decel, self.cfg.landing_s)
         gen.reset()
         return 0.0, 0.0
 

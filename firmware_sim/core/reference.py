@@ -11,6 +11,7 @@ All values are rad/s (mechanical) and rad/s².
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 
@@ -81,19 +82,26 @@ class ReferenceGenerator:
         """Advance the setpoint's extrapolation by one slice without following it (halt, stops)."""
         self._advance_setpoint()
 
-    def ramp_to(self, target: float, rate: float) -> tuple[float, float]:
+    def ramp_to(self, target: float, rate: float, landing_s: float = 0.0) -> tuple[float, float]:
         """(start, slope) of the next slice on a ramp of |slope| ≤ ``rate`` from the demand to ``target``.
 
-        The slice that reaches the target gets the slope that ends on it exactly.
+        With ``landing_s`` > 0 the ramp lands softly: near the target |slope| ≤ sqrt(2·J·|gap|) with the
+        jerk J = rate / landing_s, so the slope (the speed loop's acceleration feed-forward) falls to 0
+        over about ``landing_s`` instead of jumping, and the speed does not swing past the target.
+        The slice that reaches the target gets the slope that ends on it exactly; the ramp never
+        crosses it.
         """
         start = self.demand
         gap = target - start
-        step = rate * self.slice_s
-        if abs(gap) <= step:
+        magnitude = rate
+        if landing_s > 0.0:
+            magnitude = min(rate, math.sqrt(2.0 * rate / landing_s * abs(gap)))
+        step = magnitude * self.slice_s
+        if abs(gap) <= step or abs(gap) < 1e-6:
             slope = gap / self.slice_s
             self.demand = target
         else:
-            slope = rate if gap > 0 else -rate
+            slope = magnitude if gap > 0 else -magnitude
             self.demand = start + slope * self.slice_s
         return start, slope
 
