@@ -48,6 +48,9 @@ def test_default_drive_traffic_below_half_of_1_mbit() -> None:
 def test_drive_plus_bench_below_half() -> None:
     total = bus_load(load_drive_db()) + bus_load(load_bench_db())
     assert total < 0.5, f"drive + bench load 1 Mbit/s to {total:.2%}"
+    # BenchStatus at 1 ms on a 29-bit id: 160 bits with the intermission
+    assert bus_load(load_bench_db()) == pytest.approx(1000 * 160 / 1e6)
+    print(f"\ndrive + bench: {total:.2%} of 1 Mbit/s")
 
 
 def test_overrides_nodes_and_bitrate() -> None:
