@@ -25,12 +25,13 @@ import numpy as np
 from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import Codec, Decoded, FrameError
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
+from firmware_sim.core.faults import FAULT_NAMES as CORE_FAULT_NAMES
 from host.errors import HostError
 from host.scenario import Scenario
 from host.simulate import scenario_inputs
 
-FAULT_NAMES = ("None", "OverCurrent", "OverSpeed", "DcLinkOverVoltage", "DcLinkUnderVoltage", "CommandTimeout",
-               "InternalOverrun", "PlantDiverged")
+FAULT_NAMES = CORE_FAULT_NAMES
+"""Fault names by ``Heartbeat.FaultCode`` (the drive core's table)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -286,6 +286,14 @@ def test_no_bench_ignores_and_counts_every_bench_frame(node_rig):
     assert rig.named("BenchStatus") == [] and len(rig.named("TelemetrySpeed")) == 10
 
 
+def test_no_bench_with_lockstep_is_a_usage_error(capsys):
+    from firmware_sim.can_node.node_cli import node_main
+
+    with pytest.raises(SystemExit) as info:
+        node_main(["-i", "virtual", "-c", "nb", "--no-bench", "--pacing", "lockstep"])
+    assert info.value.code == 2 and "--no-bench needs --pacing realtime" in capsys.readouterr().err
+
+
 # --- 9. SYNC of a partial slice --------------------------------------------------------------------------------
 def test_a_sync_that_is_not_whole_slices_is_refused_and_counted(node_rig):
     """Old main ran the 9 leftover ticks with reference 0, no load, no watchdog and no telemetry."""

@@ -13,7 +13,7 @@ What is checked
 2. Watchdog, realtime pacing: a host process (a bash script of ``cansend`` calls) enables the drive and
    feeds setpoints and is SIGKILLed; the trip is measured in drive time, to the slice. Lockstep: the
    stall trip (host silent for 1 s of wall time while powered), in wall time.
-3. can-utils: ``candump -L`` records the run and ``python -m cantools decode -m 0x41F dbc/drive.dbc``
+3. can-utils: ``candump -L`` records the run and ``python -m cantools decode -m 0x1FFFFC1F dbc/drive.dbc``
    decodes that file; ``cansend`` frames built with the DBC codec (E2E CRC, advancing counter) walk
    the CiA 402 states and set a speed that the telemetry shows; ``canplayer`` replays the host-sent
    frames of the run's log into a fresh lockstep drive, which answers with the same telemetry.
@@ -55,13 +55,13 @@ from vcan_support import (
     DrivePool,
     Proc,
     ProcRegistry,
-    node_filter,
+    node_filters,
     read_candump,
     record,
 )
 
 from firmware_sim.can_node.cia402 import Controlword, State
-from firmware_sim.can_node.database import Codec
+from firmware_sim.can_node.database import LOG_FRAME_ID_MASK, Codec
 from firmware_sim.can_node.e2e import next_counter
 from firmware_sim.mcu import layout
 
@@ -90,8 +90,13 @@ def host_sent_ids(node_id: int) -> set[int]:
             if "Host" in m.senders}
 
 
+def id_text(can_id: int) -> str:
+    """candump/cansend spelling of an id: 3 hex digits for 11-bit drive ids, 8 for the 29-bit bench ids."""
+    return f"{can_id:08X}" if can_id > 0x7FF else f"{can_id:03X}"
+
+
 def decode(codec: Codec, f: BusFrame):
-    msg = can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=False, dlc=len(f.data))
+    msg = can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=f.can_id > 0x7FF, dlc=len(f.data))
     return codec.decode(msg, e2e=False)
 
 
@@ -175,7 +180,7 @@ class Sender:
 
     @staticmethod
     def cansend_text(msg: can.Message) -> str:
-        return f"{msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}"
+        return f"{id_text(msg.arbitration_id)}#{bytes(msg.data).hex().upper()}"
 
 
 def counters_after(log: Path, node_id: int) -> dict[str, int]:
@@ -251,7 +256,7 @@ class RunJob:
         channel = drive.spec.channel
         vout = self.work / "vcan"
         vout.mkdir(exist_ok=True)
-        capture = Capture(self.registry, channel, self.work / "run_capture.log", filters=[node_filter(1)]).start()
+        capture = Capture(self.registry, channel, self.work / "run_capture.log", filters=node_filters(1)).start()
         host = self.registry.add(Proc("host-run", [
             PMSM_HOST, "run", CASE2, "--interface", "socketcan", "--channel", channel, "--pacing", "lockstep",
             "--log", vout / "run.log", "--out", vout, "--json"], self.work))
@@ -262,7 +267,8 @@ class RunJob:
             record("pmsm-host run (vcan): process start to its first frame (imports)", host.elapsed())
             if first is not None:
                 self.decoder = self.registry.add(Proc("cantools-decode", [
-                    PYTHON, "-m", "cantools", "decode", "-m", "0x41F", REPO / "dbc" / "drive.dbc"], self.work,
+                    PYTHON, "-m", "cantools", "decode", "-m", hex(LOG_FRAME_ID_MASK), REPO / "dbc" / "drive.dbc"],
+                    self.work,
                     stdin=subprocess.PIPE))
                 if self.pool.lanes.separate:
                     self.pool.start("replay")
@@ -455,12 +461,12 @@ def stall_run(integration: Integration) -> StallRun:
     sender = Sender(node, counters_after(res.vcan_log, node))  # continue the host's E2E counters
     codec = sender.codec
     done_id, emcy_id = codec.frame_id("BenchSyncDone"), codec.frame_id("Emergency")
-    cap = Capture(integration.registry, ch, integration.work / "stall_capture.log", filters=[node_filter(node)])
+    cap = Capture(integration.registry, ch, integration.work / "stall_capture.log", filters=node_filters(node))
     t_enable2 = float("nan")
     try:
         cap.start()
         with can.Bus(interface="socketcan", channel=ch,
-                     can_filters=[{"can_id": done_id, "can_mask": 0x7FF, "extended": False}]) as bus:
+                     can_filters=[{"can_id": done_id, "can_mask": 0x1FFFFFFF, "extended": True}]) as bus:
             seq = itertools.count(1)
 
             def sync(ticks: int = 10) -> None:
@@ -568,14 +574,14 @@ def test_canplayer_replays_the_host_frames_into_a_fresh_drive(integration: Integ
     with open(filtered, "w") as fh:
         for f in host_frames:
             fh.write(f"({t_first + (f.t - t_first) * REPLAY_STRETCH:.6f}) {f.channel} "
-                     f"{f.can_id:03X}#{f.data.hex().upper()}\n")
+                     f"{id_text(f.can_id)}#{f.data.hex().upper()}\n")
     syncs = [decode(codec, f).signals["Sequence"] for f in host_frames if f.can_id == codec.frame_id("BenchSync")]
     span = (host_frames[-1].t - t_first) * REPLAY_STRETCH
     record("canplayer: host frames, SYNCs, stretched span", f"{len(host_frames)}, {len(syncs)}, {span:.1f} s")
 
     done_id = codec.frame_id("BenchSyncDone")
     cap = Capture(integration.registry, drive.spec.channel, work / "replay_capture.log",
-                  filters=[node_filter(1)]).start()
+                  filters=node_filters(1)).start()
     t = time.monotonic()
     try:
         player = integration.registry.add(Proc("canplayer", [
@@ -678,7 +684,7 @@ def realtime_run(integration: Integration) -> RealtimeRun:
     def beat_state(st: int) -> Callable[[BusFrame], bool]:
         return lambda f: f.can_id == ids["Heartbeat"] and decode(codec, f).signals["State"] == st
 
-    cap = Capture(integration.registry, ch, work / "realtime_capture.log", filters=[node_filter(node)]).start()
+    cap = Capture(integration.registry, ch, work / "realtime_capture.log", filters=node_filters(node)).start()
     # a McuStatus (every 100 slices) before the host starts: the LateSlices baseline
     cap.wait_for(lambda f: f.can_id == ids["McuStatus"], timeout=0.1 / WATCHDOG_TIME_SCALE * 2 + 30 * SLOW)
     t_host = time.time()

@@ -28,6 +28,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_sim.can_node.database import BENCH_BASE
+
 VCAN_CHANNEL = os.environ.get("PMSM_VCAN_CHANNEL", "vcan0")
 
 REPO = Path(__file__).resolve().parents[2]
@@ -261,14 +263,18 @@ class Capture:
         self.stop()
 
 
-def node_filter(node_id: int) -> tuple[int, int]:
-    """candump filter (id, mask) passing the drive and bench frames of one node."""
-    return (node_id << 5, 0x1F << 5)
+def node_filters(node_id: int) -> list[tuple[int, int]]:
+    """candump filters (id, mask) passing the drive (11-bit) and bench (29-bit) frames of one node.
+
+    candump takes an id written with 8 hex digits as a 29-bit filter.
+    """
+    return [(node_id << 5, 0x1F << 5), (BENCH_BASE | node_id << 5, 0x1FFFFFE0)]
 
 
 def cansend(channel: str, can_id: int, data: bytes) -> str:
     """Send one frame with can-utils' cansend; returns the ``ID#HEX`` string it was given."""
-    text = f"{can_id:03X}#{bytes(data).hex().upper()}"
+    width = 8 if can_id > 0x7FF else 3  # 29-bit bench ids are written with 8 digits
+    text = f"{can_id:0{width}X}#{bytes(data).hex().upper()}"
     subprocess.run(["cansend", channel, text], check=True, timeout=60)
     return text
 
