@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
+from firmware_sim.config import CONTROLLER_NAMES
 from firmware_sim.core.bench import Bench
 from firmware_sim.core.cia402 import HALT_BIT, POWERED, State, next_state, statusword
 from firmware_sim.core.counters import Counters
@@ -479,5 +479,5 @@ class DriveCore:
         self.params.add(spec, read, write)
 
 
-__all__ = ["CONTROLLER_NAMES", "GAIN_SOURCES", "CoreCfg", "DriveCore", "Emergency", "Event", "LimitChanged",
+__all__ = ["RX_FIFO_DEPTH", "CoreCfg", "DriveCore", "Emergency", "Event", "LimitChanged",
            "StateChanged", "Telemetry"]
