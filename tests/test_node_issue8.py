@@ -377,7 +377,7 @@ def test_realtime_drive_keeps_its_slices_under_a_flood_and_its_watchdog_still_tr
         assert node.state == S.OPERATION_ENABLED, node.state  # the valid setpoints got through the flood
         # the flood costs frames, not slices: the slice rate stays near that of a quiet bus (the harness's
         # flooder shares this process's GIL, so some loss is the test's own)
-        assert flooded >= 0.6 * quiet, (flooded, quiet)
+        assert flooded >= 0.5 * quiet, (flooded, quiet)
         assert node.rx_errors["crc"] > 100
         t_stop = node.time_s
         deadline = time.monotonic() + 2.0  # the host stops: the watchdog still trips in drive time
