@@ -122,6 +122,7 @@ class DriveNode:
         self._tx_names = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                           if not {"Drive", "Bench"}.isdisjoint(m.senders)}
         self._bench_names = {m.name for m in self.codec.bench_db.messages}
+        self._tx_ids = frozenset(self.codec.frame_id(name) for name in self._tx_names)
         self.core.counters.accepted.update(dict.fromkeys(
             (m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
              if m.name not in self._tx_names), 0))
@@ -226,8 +227,10 @@ class DriveNode:
 
     # --- receiving ------------------------------------------------------------------------------
     def accepts(self, msg: can.Message) -> bool:
-        """Acceptance filter (cheap, by id): the frame may be for this node. Used before the RX FIFO."""
-        return self.codec.addressed_to_node(msg)
+        """Acceptance filter (cheap, by id), before the RX FIFO: a drive or bench id of this node that it
+        does not send itself (an interface that echoes the node's own frames, as udp_multicast does,
+        must not fill its FIFO)."""
+        return msg.arbitration_id not in self._tx_ids and self.codec.addressed_to_node(msg)
 
     def receive(self, msg: can.Message) -> SyncRequest | None:
         """Validate and apply one received frame. Never raises on bad input: counts it instead.
