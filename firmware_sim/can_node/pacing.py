@@ -14,9 +14,10 @@ counted as an ``overrun``. The FIFO is serviced at slice boundaries.
   watchdog (which runs on drive time) would never fire otherwise.
 - ``realtime``: drive time is locked to the wall clock (scaled by ``time_scale``). Between two slice
   deadlines the loop only moves frames from the bus into the FIFO (cheap: an id filter); at the
-  deadline it services the FIFO (at most its depth of frames) and runs the slice, so a flood can cost
-  frames but never a slice. A slice that starts more than half a slice late is counted as late; more
-  than ``resync_slices`` behind, the schedule restarts from now instead of bursting to catch up.
+  deadline it takes what is already waiting on the bus (at most one FIFO depth), services the FIFO
+  (at most its depth of frames) and runs the slice, so a flood can cost frames but never a slice. A
+  slice that starts more than half a slice late is counted as late; more than ``resync_slices``
+  behind, the schedule restarts from now instead of bursting to catch up.
 """
 
 from __future__ import annotations
@@ -98,6 +99,15 @@ class RxFifo:
             self._face.core.counters.error("overrun")
             return
         self._frames.append(msg)
+
+    def fill_from(self, bus: can.BusABC) -> None:
+        """Take frames that are already waiting on ``bus`` (no waiting), as the controller would have
+        received them meanwhile; at most one FIFO depth of frames read, so a flood cannot hold the slice."""
+        for _ in range(self._depth):
+            msg = bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            self.push(msg)
 
     def service(self) -> SyncRequest | None:
         """Hand every queued frame to the face; returns the last lockstep request among them."""
@@ -182,6 +192,7 @@ def _serve_realtime(face: Face, pacing: PacingCfg, stop: threading.Event) -> Non
             core.late_slices += 1
         if now - deadline > pacing.resync_slices * period:
             start, k = now, 0
+        fifo.fill_from(face.bus)  # a late slice had no time to wait: take what arrived meanwhile
         fifo.service()
         _guarded_slice(face)
         k += 1
