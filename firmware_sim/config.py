@@ -6,8 +6,12 @@ from dataclasses import dataclass, fields
 
 from firmware_sim.errors import ConfigError
 
-CONTROLLER_NAMES: tuple[str, ...] = ("pi-paper", "pi", "ptsmc", "ptasmsc-v1", "ptasmsc-v2")
-"""Speed controllers the firmware implements, by their command-line names."""
+OBSERVER_SUFFIX = "-dob"
+"""A controller name ending in this runs the base law with the load-torque observer's T̂_L fed forward."""
+
+CONTROLLER_NAMES: tuple[str, ...] = ("pi-paper", "pi", "ptsmc", "ptasmsc-v1", "ptasmsc-v2",
+                                     "pi-dob", "ptsmc-dob", "ptasmsc-v1-dob", "ptasmsc-v2-dob")
+"""Speed controllers the firmware implements, by their command-line names (the index is the CAN id)."""
 
 GAIN_SOURCES: tuple[str, ...] = ("equations", "paper-table")
 """Where PTASMSC gains c1, c2, c4, c5 come from: eqs. 16/18, or Table 3's printed c1 = c4."""
@@ -53,6 +57,14 @@ class DriveCfg:
         DC-link over-voltage trip (V).
     dc_link_min_v : float
         DC-link under-voltage trip (V).
+    observer_bandwidth_rad_s : float
+        Bandwidth ω_o of the load-torque observer of the ``*-dob`` controllers (rad/s): both poles of
+        its error dynamics at exp(−ω_o·T_speed) (stable for any ω_o > 0; towards dead-beat as
+        ω_o·T_speed grows). This is the bandwidth at low measurement noise (see
+        observer_noise_floor_rad_s).
+    observer_noise_floor_rad_s : float
+        Innovation RMS (rad/s) up to which the observer keeps its full bandwidth; above it the
+        bandwidth falls as floor/RMS (control/observer.py). 0 keeps the bandwidth fixed.
     """
 
     tick_hz: int = 10_000
@@ -71,6 +83,8 @@ class DriveCfg:
     overspeed_trip_rad_s: float = 450.0
     dc_link_max_v: float = 450.0
     dc_link_min_v: float = 150.0
+    observer_bandwidth_rad_s: float = 4000.0
+    observer_noise_floor_rad_s: float = 0.1
 
     def __post_init__(self) -> None:
         _require_int(self, "tick_hz", 1)
@@ -83,6 +97,12 @@ class DriveCfg:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
                 raise ConfigError(f"drive setting {name} must be a number > 0, got {value!r}")
+        if isinstance(self.observer_bandwidth_rad_s, bool) or not self.observer_bandwidth_rad_s > 0:
+            raise ConfigError(
+                f"drive setting observer_bandwidth_rad_s must be > 0, got {self.observer_bandwidth_rad_s!r}")
+        if not self.observer_noise_floor_rad_s >= 0:
+            raise ConfigError("drive setting observer_noise_floor_rad_s must be >= 0, got "
+                              f"{self.observer_noise_floor_rad_s!r}")
         if self.current_bandwidth_rad_s < 0:
             raise ConfigError(
                 f"drive setting current_bandwidth_rad_s must be >= 0, got {self.current_bandwidth_rad_s!r}")

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from firmware_sim.config import DriveCfg
-from firmware_sim.control.presets import PiPars, speed_controller
+from firmware_sim.control.observer import observer_gains
+from firmware_sim.control.presets import PiPars, speed_controller, split_observer
 from firmware_sim.control.smc import SmcPars
 from firmware_sim.errors import ConfigError, SimulationDivergedError
 from firmware_sim.mcu.layout import (
@@ -124,6 +125,13 @@ class Drive:
         fp["vdc_max"] = cfg.dc_link_max_v
         fp["vdc_min"] = cfg.dc_link_min_v
         fp["delay_comp"] = 1.5
+        T_speed = cfg.T_s * cfg.speed_loop_divider
+        obs = observer_gains(cfg.observer_bandwidth_rad_s, T_speed, est.J, est.B, cfg.observer_noise_floor_rad_s)
+        fp["obs_a"], fp["obs_g"], fp["obs_m1"], fp["obs_m2"] = obs.a, obs.g, obs.m1, obs.m2
+        fp["obs_log_p"], fp["obs_noise_gain"], fp["obs_noise_floor"] = obs.log_p_max, obs.noise_gain, obs.noise_floor
+        fp["obs_lead"] = 1.0 / (alpha_c * T_speed)
+        fp["K_t_hat"] = est.K_t
+        fp["inv_J_hat"] = 1.0 / est.J
 
     def set_controller(self, name: str, gains: str | None = None) -> PiPars | SmcPars:
         """Select a speed controller by name (and optionally a PTASMSC gain source); resets its state."""
@@ -139,8 +147,11 @@ class Drive:
             for name_ in ("eps", "k", "delta", "nu", "mu", "beta1", "beta2", "b"):
                 fp[name_] = getattr(pars, name_)
             fp["dual_gain"] = int(pars.dual_gain)
+        fp["dob"] = int(split_observer(name)[1])
         self.controller = name
         self.fw_state[0]["speed_int"] = 0.0
+        self.fw_state[0]["T_hat"] = 0.0
+        self.fw_state[0]["omega_hat"] = self.fw_state[0]["omega"]
         return pars
 
     def set_plant_shift(self, shift: PlantShift) -> None:

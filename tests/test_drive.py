@@ -37,7 +37,7 @@ def test_compiled_firmware_kernels_compute_in_float32():
     f = np.float32(1.0)
     pi.pi_output(f, f, f)
     pi.pi_integrate_back_calculation(f, f, f, f, f, f, f)
-    pi.speed_pi_step(f, f, f, f, f, f, True)
+    pi.speed_pi_step(f, f, f, f, f, f, True, f)
     sensors.adc_sample(f, f, f)
     kernels = [pi.pi_output, pi.pi_integrate_back_calculation, pi.speed_pi_step, sensors.adc_sample,
                transforms.park, smc.power_term]

@@ -23,15 +23,16 @@ def pi_integrate_back_calculation(integ, err, u_unlimited, u_realised, kp, ki, T
 
 
 @jit
-def speed_pi_step(err, integ, kp, ki, T_s, i_max, anti_windup):
+def speed_pi_step(err, integ, kp, ki, T_s, i_max, anti_windup, i_ff):
     """One speed-PI period. Returns (i_q* clipped to ±i_max (A), new integrator (A)).
 
-    err is ω* − ω (rad/s), kp in A·s/rad, ki in A/rad. With ``anti_windup`` the integrator is frozen
+    err is ω* − ω (rad/s), kp in A·s/rad, ki in A/rad, i_ff a feed-forward current (A) added before
+    the clip (the load observer's T̂_L/K̂_t; 0 for the plain PI). With ``anti_windup`` the integrator is frozen
     while the output is clipped in the direction err would push it further (conditional
     integration); without it the integrator always integrates (the paper's baseline behaviour).
     """
     F = type(err)
-    u = kp * err + integ
+    u = kp * err + integ + i_ff
     clipped = u
     if clipped > i_max:
         clipped = i_max

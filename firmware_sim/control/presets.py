@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
+from firmware_sim.config import CONTROLLER_NAMES, OBSERVER_SUFFIX, DriveCfg
 from firmware_sim.control.smc import SmcPars
 from firmware_sim.errors import ConfigError, UnknownControllerError
 from firmware_sim.plant.motor import MotorPars
@@ -56,8 +56,19 @@ def pi_from_crossover(motor: MotorPars, crossover_rad_s: float, integral_ratio: 
     return PiPars(kp=kp, ki=kp * crossover_rad_s / integral_ratio, anti_windup=anti_windup)
 
 
+def split_observer(name: str) -> tuple[str, bool]:
+    """(base law, uses the load-torque observer) of a controller name: "ptsmc-dob" -> ("ptsmc", True)."""
+    if name.endswith(OBSERVER_SUFFIX) and name in CONTROLLER_NAMES:
+        return name[: -len(OBSERVER_SUFFIX)], True
+    return name, False
+
+
 def speed_controller(name: str, motor_est: MotorPars, cfg: DriveCfg) -> PiPars | SmcPars:
-    """Tuning of the named speed controller for the firmware's motor model and drive settings."""
+    """Tuning of the named speed controller for the firmware's motor model and drive settings.
+
+    A ``*-dob`` name has the tuning of its base law; the observer is switched on by the drive.
+    """
+    name, _ = split_observer(name)
     if name == "pi-paper":
         return pi_from_crossover(motor_est, PAPER_PI_CROSSOVER_RAD_S, PAPER_PI_INTEGRAL_RATIO, anti_windup=False)
     if name == "pi":

@@ -38,8 +38,14 @@ _FW_PARAM_FLOATS = (
     "adc_fs",           # ADC range ±(A)
     "oc_trip", "os_trip", "vdc_max", "vdc_min",
     "delay_comp",       # ticks of angle advance in the inverse Park (1.5 for one-tick delay + ZOH)
+    "obs_a", "obs_g", "obs_m1", "obs_m2",  # load-torque observer (control/observer.py)
+    "obs_log_p", "obs_noise_gain", "obs_noise_floor",  # its bandwidth adaptation
+    "obs_lead",         # current-loop lag compensation τ_c/T_speed (1)
+    "K_t_hat",          # K̂_t (N·m/A), the observer's torque model
+    "inv_J_hat",        # 1/Ĵ (1/(kg·m²)), T̂_L into the SMC feed-forward
 )
-_FW_PARAM_INTS = ("speed_divider", "ctrl_kind", "pi_anti_windup", "dual_gain", "n_p", "enc_counts")
+_FW_PARAM_INTS = ("speed_divider", "ctrl_kind", "pi_anti_windup", "dual_gain", "n_p", "enc_counts",
+                  "dob")  # dob: 1 = feed the observer's T̂_L forward (the *-dob controllers)
 
 _FW_STATE_FLOATS = (
     "theta_e", "omega",          # measured electrical angle (rad), mechanical speed (rad/s)
@@ -51,6 +57,9 @@ _FW_STATE_FLOATS = (
     "speed_int",                 # PI integrator (A) or the s-integral of the SMC (rad/s)
     "s",                         # sliding variable (rad/s), for logs
     "omega_ref",                 # latched speed reference (rad/s)
+    "omega_hat", "T_hat",        # load-torque observer: estimated speed (rad/s) and T_L (N·m)
+    "i_q_obs",                   # the i_q (A) the observer saw on its last period
+    "obs_var",                   # mean square of its innovation ((rad/s)²)
 )
 _FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault")
 
@@ -61,7 +70,7 @@ PLANT_PARAM_FIELDS = (
 PLANT_STATE_FIELDS = ("t", "i_d", "i_q", "omega", "theta_m", "v_alpha", "v_beta", "pwm_on", "T_e", "T_L")
 
 LOG_COLUMNS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
-               "s")
+               "s", "T_L_hat")
 """Columns of a tick log (SI units): one row per tick, sampled at the start of the tick."""
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
+from firmware_sim.control.observer import adaptive_log_pole, load_observer_step, pole_gains
 from firmware_sim.control.pi import pi_integrate_back_calculation, pi_output, speed_pi_step
 from firmware_sim.control.smc import smc_speed_step
 from firmware_sim.control.transforms import (
@@ -54,15 +55,41 @@ def check_protections(fp, i_d, i_q, omega, v_dc):
 
 
 @jit
+def load_feedforward(fp, fs):
+    """Run the load-torque observer once; returns the torque to feed forward (N·m).
+
+    T̂_L + τ_c·dT̂_L/dt, τ_c = 1/α_c: the lead inverts the current loop's first-order lag, so the
+    produced torque follows T̂_L instead of T̂_L delayed by 1/α_c (fp.obs_lead = τ_c/T_speed).
+    """
+    T_prev = fs.T_hat
+    m1, m2 = fp.obs_m1, fp.obs_m2
+    if fp.obs_noise_floor > 0:
+        m1, m2 = pole_gains(adaptive_log_pole(fp.obs_log_p, fs.obs_var, fp.obs_noise_floor), fp.obs_a, fp.obs_g)
+    fs.omega_hat, fs.T_hat, innovation = load_observer_step(fs.omega_hat, fs.T_hat, fs.i_q_obs, fs.omega, fs.i_q,
+                                                            fp.obs_a, fp.obs_g, m1, m2, fp.K_t_hat)
+    fs.obs_var += fp.obs_noise_gain * (innovation * innovation - fs.obs_var)
+    fs.i_q_obs = fs.i_q
+    return fs.T_hat + fp.obs_lead * (fs.T_hat - T_prev)
+
+
+@jit
 def speed_loop(fp, fs, omega_ref, omega_ref_rate):
-    """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s."""
+    """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s.
+
+    With fp.dob set, the load-torque observer runs first and its T̂_L is fed forward: T̂_L/K̂_t (A) into
+    the PI, T̂_L/Ĵ (rad/s²) into the SMC's F(ω, t).
+    """
+    F = type(fp.T_s)
     e = omega_ref - fs.omega
+    load = F(0.0)
+    if fp.dob != 0:
+        load = load_feedforward(fp, fs)
     if fp.ctrl_kind == CTRL_PI:
         fs.i_q_ref, fs.speed_int = speed_pi_step(e, fs.speed_int, fp.pi_kp, fp.pi_ki, fp.T_speed, fp.i_max,
-                                                 fp.pi_anti_windup != 0)
+                                                 fp.pi_anti_windup != 0, load / fp.K_t_hat)
         fs.s = e
     else:
-        feedforward = omega_ref_rate + fp.B_over_J * fs.omega
+        feedforward = omega_ref_rate + fp.B_over_J * fs.omega + load * fp.inv_J_hat
         fs.i_q_ref, fs.speed_int, fs.s = smc_speed_step(
             e, fs.speed_int, feedforward, fp.c1, fp.c2, fp.c4, fp.c5, fp.eps, fp.k, fp.delta, fp.nu, fp.mu,
             fp.beta1, fp.beta2, fp.b, fp.dual_gain != 0, fp.T_speed, fp.gain_to_current, fp.i_max)
@@ -113,6 +140,10 @@ def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_r
         fs.v_alpha = F(0.0)
         fs.v_beta = F(0.0)
         fs.div_count = 0
+        fs.omega_hat = omega
+        fs.T_hat = F(0.0)
+        fs.i_q_obs = F(0.0)
+        fs.obs_var = F(0.0)
         return
     fs.pwm_on = 1
     if fs.div_count == 0:
@@ -181,6 +212,7 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
             row[9] = ps.T_e
             row[10] = ps.T_L
             row[11] = fs.s
+            row[12] = fs.T_hat
         plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
         ps.v_alpha = float(fs.v_alpha)
         ps.v_beta = float(fs.v_beta)
