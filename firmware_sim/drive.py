@@ -195,11 +195,17 @@ class Drive:
             load_nm: float | np.ndarray = 0.0, log: bool = False) -> np.ndarray | None:
         """Run n ticks. Inputs are per-tick arrays of length n or constants.
 
+        A scalar ``omega_ref`` (rad/s) is the reference at the first tick, interpolated with the rate:
+        tick k (k = 0..n-1) uses omega_ref + T_s·Σ_{j<k} rate_j, i.e. omega_ref + omega_ref_rate·k·T_s
+        for a scalar rate (a ramp, as profile velocity mode generates it). ``omega_ref_rate``
+        (rad/s²) is also the speed loop's acceleration feed-forward. A per-tick ``omega_ref`` array is
+        used as given. ``load_nm`` is the base load torque (N·m).
+
         Returns the (n, len(LOG_COLUMNS)) float64 tick log when ``log`` is set, else None.
         Raises SimulationDivergedError if the plant state becomes NaN or infinite.
         """
-        ref = _per_tick(omega_ref, n)
         rate = _per_tick(omega_ref_rate, n)
+        ref = _interpolated(omega_ref, rate, self.cfg.T_s) if np.isscalar(omega_ref) else _per_tick(omega_ref, n)
         load = _per_tick(load_nm, n)
         noise = self._noise
         if noise.speed_std > 0 or noise.current_std > 0:
@@ -243,6 +249,15 @@ class Drive:
     def plant_value(self, name: str) -> float:
         """A plant state field (true speed, currents, torque ...), as a Python float."""
         return float(self.plant_state[0][name])
+
+
+def _interpolated(start: float, rate: np.ndarray, T_s: float) -> np.ndarray:
+    """Per-tick reference start + T_s·Σ_{j<k} rate_j (rad/s) for k = 0..len(rate)-1."""
+    ref = np.empty(rate.shape[0])
+    if ref.shape[0]:
+        ref[0] = 0.0
+        np.cumsum(rate[:-1], out=ref[1:])
+    return float(start) + T_s * ref
 
 
 def _per_tick(value: float | np.ndarray, n: int) -> np.ndarray:

@@ -160,3 +160,20 @@ def test_noise_stream_does_not_depend_on_how_the_run_is_sliced():
         logs.append(np.concatenate([d.run(n, 100.0, log=True) for n in chunks]))
     assert np.array_equal(logs[0], logs[1]) and np.array_equal(logs[0], logs[2])
     assert np.std(logs[0][:, 3] - logs[0][:, 2]) == pytest.approx(1.2, rel=0.1)
+
+
+def test_scalar_reference_is_interpolated_per_tick_with_its_rate():
+    """run(n, ω*, dω*/dt) with scalars: tick k sees ω* + dω*/dt·k·T_s, and the rate stays the feed-forward."""
+    k = np.arange(50)
+    ramp = 10.0 + 2000.0 * k * 1e-4
+    logs = []
+    for ref, rate in ((10.0, 2000.0), (ramp, np.full(50, 2000.0)), (ramp, np.zeros(50))):
+        d = Drive()  # PTASMSC: its law uses the feed-forward
+        d.enable()
+        logs.append(d.run(50, ref, rate, log=True))
+    assert np.allclose(logs[0][:, 1], ramp, rtol=0, atol=1e-12)
+    assert np.array_equal(logs[0], logs[1])  # the same ticks as the reference given per tick
+    assert not np.array_equal(logs[0][:, 6], logs[2][:, 6])  # ... with the rate still fed forward
+    d = Drive()
+    d.enable()
+    assert np.all(d.run(20, 7.0, log=True)[:, 1] == 7.0)  # a zero rate holds the scalar
