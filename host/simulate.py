@@ -16,7 +16,8 @@ from host.analysis.evaluate import evaluate
 from host.errors import HostError
 from host.scenario import Scenario, base_load_torque, drive_overrides, speed_reference
 
-SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
+SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
+               "T_L_hat")
 """Time series of a run (SI units). ``omega`` is the true rotor speed, ``omega_meas`` the drive's."""
 
 
