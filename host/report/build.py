@@ -12,6 +12,7 @@ from pathlib import Path
 from firmware_sim.config import CONTROLLER_NAMES
 from host.errors import HostError
 from host.report import figures as fg
+from host.report import observer as obs
 from host.report import verdicts as vd
 from host.report.bounds import case_bounds
 from host.report.claims import ROWS
@@ -20,8 +21,9 @@ from host.report.runner import RunOutput, RunSpec, run_all
 from host.scenario import Scenario, load_scenario, scenario_paths
 from host.simulate import drive_cfg_for
 
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("pi-paper", "pi", "ptsmc", "ptasmsc-v1", "ptasmsc-v2")
-"""Every controller, on every case (the scenario's own list says which the paper compared)."""
+DEFAULT_CONTROLLERS: tuple[str, ...] = CONTROLLER_NAMES
+"""Every controller, on every case (the scenario's own list says which the paper compared); the ``*-dob``
+ones are ours (host/report/observer.py)."""
 
 SENSITIVITY: tuple[SensitivityVariant, ...] = (
     SensitivityVariant("speed1k", "speed loop 1 kHz", (("speed_loop_divider", 10),), None),
@@ -71,7 +73,7 @@ def select_scenarios(directory: Path, cases: Sequence[str] | None) -> dict[str, 
 
 
 def check_controllers(controllers: Sequence[str] | None) -> list[str]:
-    """The requested controllers (default: all five); HostError names the valid ones."""
+    """The requested controllers (default: all of them); HostError names the valid ones."""
     if not controllers:
         return list(DEFAULT_CONTROLLERS)
     unknown = [c for c in controllers if c not in CONTROLLER_NAMES]
@@ -86,8 +88,8 @@ def make_specs(scenarios: dict[str, Scenario], controllers: Sequence[str]) -> li
     specs = []
     for name, sc in scenarios.items():
         for ctrl in controllers:
-            keep = name in fg.figure_cases() and ctrl in fg.FIGURE_CONTROLLERS
-            specs.append(RunSpec(name, str(sc.path), ctrl, "base", (), keep, fg.zooms_for(name)))
+            keep = (name in fg.figure_cases() and ctrl in fg.FIGURE_CONTROLLERS) or obs.keeps_series(name, ctrl)
+            specs.append(RunSpec(name, str(sc.path), ctrl, "base", (), keep, fg.zooms_for(name) + obs.zooms_for(name)))
     for name, sc in scenarios.items():
         if not any(sc.paper.values()):
             continue
@@ -95,7 +97,7 @@ def make_specs(scenarios: dict[str, Scenario], controllers: Sequence[str]) -> li
             for ctrl in controllers:
                 if var.controllers is None or ctrl in var.controllers:
                     specs.append(RunSpec(name, str(sc.path), ctrl, var.name, var.overrides))
-    return specs
+    return specs + [s for s in obs.specs(scenarios) if s.controller in controllers]
 
 
 def _jsonable(x: object) -> object:
@@ -144,10 +146,13 @@ def build_report(out_dir: Path, cases: Sequence[str] | None = None, controllers:
     verdicts = [*vd.table4_verdicts(), vd.reaching_verdict(load_rate), *vd.table_verdicts(scenarios, base, bounds)]
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = fg.draw_all(series, out_dir)
+    observer_figure = obs.draw_figure(series, out_dir)
     data = ReportData(scenarios=scenarios, cfgs=cfgs, controllers=ctrls, results=results, bounds=bounds,
-                      verdicts=verdicts, variants=SENSITIVITY, figures=figures, command=command, n_runs=len(outputs))
+                      verdicts=verdicts, variants=SENSITIVITY, figures=figures, command=command, n_runs=len(outputs),
+                      observer_figure=observer_figure)
     report = write_report(data, out_dir / "report.md")
     results_json = write_results(out_dir / "results.json", outputs, data)
+    figures = figures + ([observer_figure] if observer_figure else [])
     counts: dict[str, int] = {}
     for v in verdicts:
         counts[v.status] = counts.get(v.status, 0) + 1

@@ -23,6 +23,7 @@ from firmware_sim.plant.motor import MotorPars
 from host.report import claims as cl
 from host.report import verdicts as vd
 from host.report.bounds import Bound, ripple_from_lag
+from host.report.observer import observer_section
 from host.report.verdicts import NAMES, SHORT, Verdict, fmt
 from host.scenario import Scenario, speed_reference
 
@@ -54,6 +55,7 @@ class ReportData:
     figures: Sequence[Path]
     command: str
     n_runs: int
+    observer_figure: Path | None = None
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
@@ -432,6 +434,7 @@ def write_report(data: ReportData, path: Path) -> Path:
               "Options: `--out DIR` (default `docs/repro`), `--cases NAME ...`, `--controllers NAME ...`, `--jobs N` "
               "(default: all cores). Writes `report.md`, `results.json` (every run: case, controller, variant, the "
               "DriveCfg and overrides, metrics) and the PNG figures.", ""]
+    lines += observer_section(data, data.observer_figure, path.parent)
     lines += all_metrics_section(data)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")

@@ -21,7 +21,7 @@ from functools import lru_cache
 import numpy as np
 from tqdm import tqdm
 
-FIGURE_KEYS: tuple[str, ...] = ("t", "omega_ref", "omega", "i_q", "i_q_ref", "T_e", "T_L")
+FIGURE_KEYS: tuple[str, ...] = ("t", "omega_ref", "omega", "i_q", "i_q_ref", "T_e", "T_L", "T_L_hat")
 """Signals kept for the figures."""
 
 
