@@ -18,6 +18,9 @@ GAIN_SOURCES: tuple[str, ...] = ("equations", "paper-table")
 
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 
+INVERTERS: tuple[str, ...] = ("average", "switching")
+"""Plant inverter models (plant/model.py average-value, plant/inverter.py switching SVPWM)."""
+
 
 @dataclass(frozen=True, slots=True)
 class DriveCfg:
@@ -65,6 +68,13 @@ class DriveCfg:
     observer_noise_floor_rad_s : float
         Innovation RMS (rad/s) up to which the observer keeps its full bandwidth; above it the
         bandwidth falls as floor/RMS (control/observer.py). 0 keeps the bandwidth fixed.
+    inverter : str
+        Plant inverter: "average" (average-value, the default) or "switching" (SVPWM at the tick
+        rate with the switching instants integrated exactly, plant/inverter.py).
+    dead_time_s : float
+        Switching inverter's dead time (s), >= 0 and below a tenth of the PWM period.
+    device_drop_v : float
+        Switching inverter's conduction drop of a switch or diode (V), >= 0.
     """
 
     tick_hz: int = 10_000
@@ -85,6 +95,9 @@ class DriveCfg:
     dc_link_min_v: float = 150.0
     observer_bandwidth_rad_s: float = 4000.0
     observer_noise_floor_rad_s: float = 0.1
+    inverter: str = "average"
+    dead_time_s: float = 0.0
+    device_drop_v: float = 0.0
 
     def __post_init__(self) -> None:
         _require_int(self, "tick_hz", 1)
@@ -110,6 +123,13 @@ class DriveCfg:
             raise ConfigError(f"drive setting adc_bits must be 0 (ideal) to 24, got {self.adc_bits}")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"drive setting precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.inverter not in INVERTERS:
+            raise ConfigError(f"drive setting inverter must be one of {INVERTERS}, got {self.inverter!r}")
+        if not 0 <= self.dead_time_s < 0.1 / self.tick_hz:
+            raise ConfigError(f"drive setting dead_time_s must be >= 0 and below a tenth of the PWM period "
+                              f"({0.1 / self.tick_hz:g} s), got {self.dead_time_s!r}")
+        if not self.device_drop_v >= 0:
+            raise ConfigError(f"drive setting device_drop_v must be >= 0, got {self.device_drop_v!r}")
         if self.gains not in GAIN_SOURCES:
             raise ConfigError(f"drive setting gains must be one of {GAIN_SOURCES}, got {self.gains!r}")
         if not 0 <= self.dc_link_min_v < self.v_dc_v < self.dc_link_max_v:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from firmware_sim.config import DriveCfg
+from firmware_sim.config import INVERTERS, DriveCfg
 from firmware_sim.control.observer import observer_gains
 from firmware_sim.control.presets import PiPars, speed_controller, split_observer
 from firmware_sim.control.smc import SmcPars
@@ -99,6 +99,8 @@ class Drive:
         pp["substeps"] = self.cfg.plant_substeps
         pp["T_s"] = self.cfg.T_s
         pp["cog_order_1"], pp["cog_order_2"] = 6.0, 12.0
+        pp["inverter"] = float(INVERTERS.index(self.cfg.inverter))
+        pp["dead_time"], pp["device_drop"] = self.cfg.dead_time_s, self.cfg.device_drop_v
 
     # --- configuration -------------------------------------------------------------------------
     def _configure_firmware(self) -> None:

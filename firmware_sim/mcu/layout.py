@@ -66,6 +66,7 @@ _FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault")
 PLANT_PARAM_FIELDS = (
     "R_s", "L", "psi_f", "n_p", "J", "B", "v_dc", "load_base", "sine_amp", "sine_freq", "sine_t0",
     "cog_order_1", "cog_amp_1", "cog_order_2", "cog_amp_2", "substeps", "T_s",
+    "inverter", "dead_time", "device_drop",  # plant/inverter.py: model index, t_d (s), V_f (V)
 )
 PLANT_STATE_FIELDS = ("t", "i_d", "i_q", "omega", "theta_m", "v_alpha", "v_beta", "pwm_on", "T_e", "T_L")
 

@@ -37,6 +37,7 @@ from firmware_sim.mcu.layout import (
     FAULT_PLANT_DIVERGED,
 )
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
+from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance
 from firmware_sim.plant.model import plant_advance
 
 
@@ -172,6 +173,7 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
     noisy = noise_speed.shape[0] == n
     logging = log.shape[0] == n
     two_pi = 2.0 * np.pi
+    segments = np.empty((7, 3))  # switching inverter: the period's constant-voltage intervals
     for j in range(n):
         pp.load_base = load[j]
         theta_e_true = pp.n_p * ps.theta_m
@@ -213,7 +215,10 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
             row[10] = ps.T_L
             row[11] = fs.s
             row[12] = fs.T_hat
-        plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
+        if pp.inverter == INVERTER_SWITCHING and ps.pwm_on != 0.0:
+            switching_advance(ps, pp, ps.v_alpha, ps.v_beta, segments)
+        else:
+            plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
         ps.v_alpha = float(fs.v_alpha)
         ps.v_beta = float(fs.v_beta)
         ps.pwm_on = float(fs.pwm_on)

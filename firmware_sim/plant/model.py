@@ -75,10 +75,15 @@ def plant_advance(ps, pp, v_alpha, v_beta, pwm_on, T_s):
     and the rotor coasts.
     """
     v_alpha, v_beta = limit_magnitude(v_alpha, v_beta, pp.v_dc / np.sqrt(3.0))
+    plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, int(pp.substeps))
+
+
+@jit
+def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n):
+    """Integrate ``ps`` over T_s (s) in n RK4 steps with (v_α, v_β) (V) held, unlimited (see plant_advance)."""
     if not pwm_on:
         ps.i_d = 0.0
         ps.i_q = 0.0
-    n = int(pp.substeps)
     h = T_s / n
     t = ps.t
     a, b, c, d = ps.i_d, ps.i_q, ps.omega, ps.theta_m
