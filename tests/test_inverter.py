@@ -41,7 +41,8 @@ def test_period_mean_voltage_equals_the_average_model_in_the_linear_range():
 def test_svpwm_duties_are_centred_and_clip_beyond_the_linear_range():
     d = np.array(svpwm_duties(100.0, 50.0, V_DC))
     assert (d.max() + d.min()) / 2 == pytest.approx(0.5)  # min-max injection centres the duties
-    assert np.all((0 <= np.array(svpwm_duties(400.0, 0.0, V_DC))) & (np.array(svpwm_duties(400.0, 0.0, V_DC)) <= 1))
+    over = np.array(svpwm_duties(400.0, 0.0, V_DC))
+    assert np.all((over >= 0) & (over <= 1))
 
 
 @pytest.mark.parametrize("currents", [(5.0, -2.0, -3.0), (-4.0, 1.0, 3.0), (2.0, 2.0, -4.0)])
@@ -87,7 +88,7 @@ def test_dead_time_puts_5th_and_7th_phase_harmonics_into_i_q_as_its_6th():
         log = d.run(4000, 100.0, load_nm=2.0, log=True)
         out[t_d] = (_iq_harmonic(log, 6, 100.0), _iq_harmonic(log, 12, 100.0))
     assert out[2e-6][0] > 10 * max(out[0.0][0], 1e-4)
-    assert out[2e-6][0] > 0.02  # tens of mA at 2 µs: a 6·ω_e ripple in i_q
+    assert out[2e-6][0] > 0.2  # ~0.4 A at 2 µs (0.2 A at 1 µs): a 6·ω_e ripple in i_q
 
 
 def test_inverter_settings_are_checked():

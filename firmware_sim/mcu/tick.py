@@ -64,7 +64,7 @@ def load_feedforward(fp, fs):
     """
     T_prev = fs.T_hat
     m1, m2 = fp.obs_m1, fp.obs_m2
-    if fp.obs_noise_floor > 0:
+    if fp.obs_noise_floor > 0 and fs.obs_var > fp.obs_noise_floor * fp.obs_noise_floor:
         m1, m2 = pole_gains(adaptive_log_pole(fp.obs_log_p, fs.obs_var, fp.obs_noise_floor), fp.obs_a, fp.obs_g)
     fs.omega_hat, fs.T_hat, innovation = load_observer_step(fs.omega_hat, fs.T_hat, fs.i_q_obs, fs.omega, fs.i_q,
                                                             fp.obs_a, fp.obs_g, m1, m2, fp.K_t_hat)

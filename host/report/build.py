@@ -30,6 +30,9 @@ SENSITIVITY: tuple[SensitivityVariant, ...] = (
     SensitivityVariant("table", "Table 3 gains", (("gains", "paper-table"),), ("ptasmsc-v1", "ptasmsc-v2")),
     SensitivityVariant("speed1k_table", "1 kHz + Table 3 gains", (("speed_loop_divider", 10), ("gains", "paper-table")),
                        ("ptasmsc-v1", "ptasmsc-v2")),
+    SensitivityVariant("switching", "switching inverter (SVPWM, t_d = 1 µs, V_f = 1 V)",
+                       (("inverter", "switching"), ("dead_time_s", 1e-6), ("device_drop_v", 1.0)),
+                       ("pi-paper", "ptsmc", "ptasmsc-v2", "ptasmsc-v2-dob")),
 )
 """Drive-setting variants run on every case the paper gives numbers for."""
 
