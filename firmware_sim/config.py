@@ -14,6 +14,10 @@ GAIN_SOURCES: tuple[str, ...] = ("equations", "paper-table")
 
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 
+PLANT_INTEGRATORS: tuple[str, ...] = ("exact", "rk4")
+"""How the plant is integrated over a tick: "exact" (the electrical d-q dynamics solved exactly under
+the held voltage, a trapezoidal mechanical step) or "rk4" (classical RK4, the reference)."""
+
 
 @dataclass(frozen=True, slots=True)
 class DriveCfg:
@@ -40,7 +44,10 @@ class DriveCfg:
     encoder_counts : int
         Encoder counts per mechanical revolution; 0 means ideal angle and speed.
     plant_substeps : int
-        RK4 steps of the plant per firmware tick.
+        Plant integration steps per firmware tick.
+    plant_integrator : str
+        "exact" (default; one step per tick matches RK4 × 32 within the accuracy test's bounds) or
+        "rk4" (the reference; needs about 4 steps per tick).
     precision : str
         Firmware arithmetic, "float32" (as on the MCU FPU) or "float64" (for comparison).
     gains : str
@@ -64,7 +71,8 @@ class DriveCfg:
     adc_bits: int = 12
     adc_full_scale_a: float = 60.0
     encoder_counts: int = 0
-    plant_substeps: int = 4
+    plant_substeps: int = 1
+    plant_integrator: str = "exact"
     precision: str = "float32"
     gains: str = "equations"
     overcurrent_trip_a: float = 60.0
@@ -90,6 +98,9 @@ class DriveCfg:
             raise ConfigError(f"drive setting adc_bits must be 0 (ideal) to 24, got {self.adc_bits}")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"drive setting precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.plant_integrator not in PLANT_INTEGRATORS:
+            raise ConfigError(
+                f"drive setting plant_integrator must be one of {PLANT_INTEGRATORS}, got {self.plant_integrator!r}")
         if self.gains not in GAIN_SOURCES:
             raise ConfigError(f"drive setting gains must be one of {GAIN_SOURCES}, got {self.gains!r}")
         if not 0 <= self.dc_link_min_v < self.v_dc_v < self.dc_link_max_v:

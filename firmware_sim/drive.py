@@ -14,21 +14,22 @@ from firmware_sim.config import DriveCfg
 from firmware_sim.control.presets import PiPars, speed_controller
 from firmware_sim.control.smc import SmcPars
 from firmware_sim.errors import ConfigError, SimulationDivergedError
+from firmware_sim.mcu.fastcall import CompiledCall
 from firmware_sim.mcu.layout import (
     CTRL_PI,
     CTRL_SMC,
+    INPUT_COLUMNS,
     LOG_COLUMNS,
-    PLANT_PARAM_DTYPE,
+    PLANT_INTEGRATORS,
     PLANT_STATE_DTYPE,
-    firmware_param_dtype,
-    firmware_state_dtype,
+    drive_record_dtype,
 )
+from firmware_sim.mcu.rng import seed_state
 from firmware_sim.mcu.tick import run_ticks
 from firmware_sim.plant.motor import MotorPars
 
-_EMPTY_1D = np.zeros(0)
-_EMPTY_NOISE = np.zeros((0, 2))
-_EMPTY_LOG = np.zeros((0, len(LOG_COLUMNS)))
+_NO_INPUTS = np.zeros((0, len(INPUT_COLUMNS)))
+_NO_LOG = np.zeros((0, len(LOG_COLUMNS)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,18 +85,21 @@ class Drive:
 
     def __post_init__(self) -> None:
         self.float_type = np.float32 if self.cfg.precision == "float32" else np.float64
-        self.fw_params = np.zeros(1, firmware_param_dtype(self.float_type))
-        self.fw_state = np.zeros(1, firmware_state_dtype(self.float_type))
-        self.plant_params = np.zeros(1, PLANT_PARAM_DTYPE)
-        self.plant_state = np.zeros(1, PLANT_STATE_DTYPE)
-        self._noise = NoiseCfg()
-        self._rng = np.random.default_rng(0)
+        # one record for the compiled tick; the four parts are views into it
+        self._record = np.zeros(1, drive_record_dtype(self.float_type))
+        self.fw_params = self._record["fp"]
+        self.fw_state = self._record["fs"]
+        self.plant_params = self._record["pp"]
+        self.plant_state = self._record["ps"]
+        self.set_noise(NoiseCfg())
+        self._run_ticks = CompiledCall(run_ticks)
         self._configure_firmware()
         self.set_controller(self.controller)
         self.set_plant_shift(PlantShift())
         pp = self.plant_params[0]
         pp["v_dc"] = self.cfg.v_dc_v
         pp["substeps"] = self.cfg.plant_substeps
+        pp["integrator"] = PLANT_INTEGRATORS[self.cfg.plant_integrator]
         pp["T_s"] = self.cfg.T_s
         pp["cog_order_1"], pp["cog_order_2"] = 6.0, 12.0
 
@@ -164,9 +168,12 @@ class Drive:
         (pp["cog_order_1"], pp["cog_amp_1"]), (pp["cog_order_2"], pp["cog_amp_2"]) = pairs
 
     def set_noise(self, noise: NoiseCfg) -> None:
-        """Set measurement noise; reseeds the drive's own random generator."""
+        """Set measurement noise; reseeds the drive's own random generator (firmware_sim.mcu.rng)."""
+        ns = self._record["ns"]
+        ns["speed_std"], ns["current_std"] = noise.speed_std, noise.current_std
+        ns["rng"][0] = seed_state(noise.seed)
+        ns["has_spare"], ns["spare"] = 0, 0.0
         self._noise = noise
-        self._rng = np.random.default_rng(noise.seed)
 
     def set_dc_link(self, v_dc: float) -> None:
         """True DC-link voltage (V) seen by the inverter and the firmware's measurement."""
@@ -204,24 +211,29 @@ class Drive:
         Returns the (n, len(LOG_COLUMNS)) float64 tick log when ``log`` is set, else None.
         Raises SimulationDivergedError if the plant state becomes NaN or infinite.
         """
-        rate = _per_tick(omega_ref_rate, n)
-        ref = _interpolated(omega_ref, rate, self.cfg.T_s) if np.isscalar(omega_ref) else _per_tick(omega_ref, n)
-        load = _per_tick(load_nm, n)
-        noise = self._noise
-        if noise.speed_std > 0 or noise.current_std > 0:
-            # one (speed, i_a, i_b) triple per tick, so the stream does not depend on how runs are sliced
-            draws = self._rng.standard_normal((n, 3))
-            noise_speed = np.ascontiguousarray(draws[:, 0] * noise.speed_std)
-            noise_current = np.ascontiguousarray(draws[:, 1:] * noise.current_std)
+        out = np.empty((n, len(LOG_COLUMNS))) if log else _NO_LOG
+        if type(omega_ref) is float and type(omega_ref_rate) is float and type(load_nm) is float:
+            done = self._run_ticks(n, self._record, omega_ref, omega_ref_rate, load_nm, _NO_INPUTS, out)
+        elif _is_number(omega_ref) and _is_number(omega_ref_rate) and _is_number(load_nm):
+            done = self._run_ticks(n, self._record, float(omega_ref), float(omega_ref_rate), float(load_nm),
+                                   _NO_INPUTS, out)
         else:
-            noise_speed, noise_current = _EMPTY_1D, _EMPTY_NOISE
-        out = np.empty((n, len(LOG_COLUMNS))) if log else _EMPTY_LOG
-        done = run_ticks(n, self.fw_params, self.fw_state, self.plant_params, self.plant_state, ref, rate, load,
-                         noise_speed, noise_current, out)
+            done = self._run_ticks(n, self._record, 0.0, 0.0, 0.0,
+                                   self._input_table(n, omega_ref, omega_ref_rate, load_nm), out)
         if done < n:
             raise SimulationDivergedError(
                 f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
         return out if log else None
+
+    def _input_table(self, n: int, omega_ref: float | np.ndarray, omega_ref_rate: float | np.ndarray,
+                     load_nm: float | np.ndarray) -> np.ndarray:
+        """The (n, 3) per-tick input table (layout.INPUT_COLUMNS) of a call with at least one array."""
+        table = np.empty((n, len(INPUT_COLUMNS)))
+        table[:, 1] = _per_tick(omega_ref_rate, n)
+        table[:, 0] = (_interpolated(omega_ref, table[:, 1], self.cfg.T_s) if np.isscalar(omega_ref)
+                       else _per_tick(omega_ref, n))
+        table[:, 2] = _per_tick(load_nm, n)
+        return table
 
     # --- read-outs -------------------------------------------------------------------------------
     @property
@@ -249,6 +261,10 @@ class Drive:
     def plant_value(self, name: str) -> float:
         """A plant state field (true speed, currents, torque ...), as a Python float."""
         return float(self.plant_state[0][name])
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, float | int) and not isinstance(value, bool)
 
 
 def _interpolated(start: float, rate: np.ndarray, T_s: float) -> np.ndarray:

@@ -154,8 +154,12 @@ def _dc_under(rig):
     rig.drive.set_dc_link(100.0)
 
 
+RK4_PLANT = dict(plant_integrator="rk4", plant_substeps=4)
+"""A plant that can blow up: the exact integrator sub-steps a stiff plant and stays finite, RK4 × 4 does not."""
+
+
 def _diverge(rig):
-    # the bench's inductance and inertia factors at their DBC minimum: the plant's RK4 blows up
+    # the bench's inductance and inertia factors at their DBC minimum: the plant's RK4 × 4 blows up
     rig.send("BenchPlantShift", RsFactor=0.01, LFactor=0.01, PsiFactor=2.55, JFactor=0.01, BFactor=0.0)
 
 
@@ -169,7 +173,7 @@ FAULT_CASES = {
     "OverSpeed": (dict(overspeed_trip_rad_s=50.0), _over_speed, None, 30.0),
     "DcLinkOverVoltage": ({}, _dc_over, lambda rig: rig.drive.set_dc_link(400.0), SPEED),
     "DcLinkUnderVoltage": ({}, _dc_under, lambda rig: rig.drive.set_dc_link(400.0), SPEED),
-    "PlantDiverged": ({}, _diverge, _nominal_plant, SPEED),
+    "PlantDiverged": (RK4_PLANT, _diverge, _nominal_plant, SPEED),
 }
 
 
@@ -212,7 +216,7 @@ def test_each_fault_is_reported_and_fault_reset_recovers(node_rig, fault):
 def test_drive_time_stays_on_the_slice_grid_when_the_plant_diverges(node_rig):
     """Every slice advances exactly slice_ticks ticks, also the one in which the plant blows up: the
     lockstep host counts drive time in slices and the drive reports it in BenchSyncDone/TelemetryTime."""
-    rig = running(node_rig)
+    rig = running(node_rig, drive_cfg=DriveCfg(**RK4_PLANT))
     ticks_before = rig.drive.ticks
     _diverge(rig)
     rig.step(20)

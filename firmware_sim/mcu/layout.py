@@ -57,7 +57,16 @@ _FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault")
 PLANT_PARAM_FIELDS = (
     "R_s", "L", "psi_f", "n_p", "J", "B", "v_dc", "load_base", "sine_amp", "sine_freq", "sine_t0",
     "cog_order_1", "cog_amp_1", "cog_order_2", "cog_amp_2", "substeps", "T_s",
+    "integrator",       # PLANT_EXACT or PLANT_RK4
 )
+
+PLANT_EXACT = 0
+"""Plant integrator: exact solution of the electrical d-q dynamics under the held voltage (ω frozen at a
+predicted mid-step value), trapezoidal mechanical step with exact viscous decay."""
+PLANT_RK4 = 1
+"""Plant integrator: classical RK4 on the full state (the reference)."""
+PLANT_INTEGRATORS: dict[str, int] = {"exact": PLANT_EXACT, "rk4": PLANT_RK4}
+"""Names of the plant integrators (DriveCfg.plant_integrator) and their codes."""
 PLANT_STATE_FIELDS = ("t", "i_d", "i_q", "omega", "theta_m", "v_alpha", "v_beta", "pwm_on", "T_e", "T_L")
 
 LOG_COLUMNS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
@@ -78,3 +87,23 @@ def firmware_state_dtype(float_type: type[np.floating]) -> np.dtype:
 
 PLANT_PARAM_DTYPE = np.dtype([(n, np.float64) for n in PLANT_PARAM_FIELDS])
 PLANT_STATE_DTYPE = np.dtype([(n, np.float64) for n in PLANT_STATE_FIELDS])
+
+NOISE_DTYPE = np.dtype([("speed_std", np.float64), ("current_std", np.float64), ("spare", np.float64),
+                        ("has_spare", np.int64), ("rng", np.uint64, (4,))])
+"""Measurement noise: standard deviations (rad/s, A), the generator state (xoshiro256**) and the
+second normal of the last Box-Muller pair (see firmware_sim.mcu.rng)."""
+
+
+def drive_record_dtype(float_type: type[np.floating]) -> np.dtype:
+    """One record holding everything the compiled tick works on, as nested records.
+
+    ``fp``/``fs``: firmware parameters and state (firmware precision), ``pp``/``ps``: plant parameters
+    and state (float64), ``ns``: measurement noise. One argument per compiled call instead of five
+    keeps numba's dispatch cheap; ``Drive`` exposes each part as a view (``drive.fw_state`` ...).
+    """
+    return np.dtype([("fp", firmware_param_dtype(float_type)), ("fs", firmware_state_dtype(float_type)),
+                     ("pp", PLANT_PARAM_DTYPE), ("ps", PLANT_STATE_DTYPE), ("ns", NOISE_DTYPE)])
+
+
+INPUT_COLUMNS = ("omega_ref", "omega_ref_rate", "load")
+"""Columns of a per-tick input table (rad/s, rad/s², N·m)."""

@@ -35,6 +35,7 @@ from firmware_sim.mcu.layout import (
     FAULT_OVER_SPEED,
     FAULT_PLANT_DIVERGED,
 )
+from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
 from firmware_sim.plant.model import plant_advance
 
@@ -124,32 +125,47 @@ def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_r
 
 
 @jit
-def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load, noise_speed, noise_current,
-              log):
-    """Run n ticks of firmware + plant. Returns the number of ticks run (< n if the plant diverged).
+def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
+    """Run n ticks of firmware + plant on the drive record. Returns the ticks run (< n if the plant diverged).
 
-    omega_ref (rad/s), omega_ref_rate (rad/s²) and load (base load torque, N·m) are float64 arrays
-    of length n. noise_speed (rad/s) and noise_current (A, two phases) are either length n or
-    empty (no noise). ``log`` is either (n, len(LOG_COLUMNS)) float64, filled one row per tick, or
-    empty.
+    ``drive_arr`` is a one-element array of ``layout.drive_record_dtype`` (firmware, plant, noise).
+    Inputs: if ``inputs`` is empty, tick k (k = 0..n-1) uses the reference ω*_0 + (dω*/dt)·k·T_s
+    (rad/s), the feed-forward dω*/dt (rad/s²) and the base load torque ``load_nm`` (N·m); otherwise
+    ``inputs`` is an (n, 3) float64 table of those per tick (``layout.INPUT_COLUMNS``). Noise is drawn
+    inside the loop from the drive's own generator (one speed and two phase-current normals per tick,
+    when a standard deviation is set). ``log`` is either (n, len(LOG_COLUMNS)) float64, filled one row
+    per tick, or empty.
     """
-    fp = fp_arr[0]
-    fs = fs_arr[0]
-    pp = pp_arr[0]
-    ps = ps_arr[0]
+    rec = drive_arr[0]
+    fp = rec.fp
+    fs = rec.fs
+    pp = rec.pp
+    ps = rec.ps
+    ns = rec.ns
     F = type(fp.T_s)
-    noisy = noise_speed.shape[0] == n
+    tabled = inputs.shape[0] == n and n > 0
+    noisy = ns.speed_std > 0.0 or ns.current_std > 0.0
     logging = log.shape[0] == n
     two_pi = 2.0 * np.pi
+    pp.load_base = load_nm
     for j in range(n):
-        pp.load_base = load[j]
+        if tabled:
+            ref = inputs[j, 0]
+            rate = inputs[j, 1]
+            pp.load_base = inputs[j, 2]
+        else:
+            ref = omega_ref0 + (omega_ref_rate * j) * pp.T_s
+            rate = omega_ref_rate
         theta_e_true = pp.n_p * ps.theta_m
         i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e_true)
         i_a, i_b = inverse_clarke(i_alpha, i_beta)
         w = ps.omega
+        n_speed = 0.0
         if noisy:
-            i_a += noise_current[j, 0]
-            i_b += noise_current[j, 1]
+            # always three draws in this order, so the stream does not depend on which std is zero
+            n_speed = next_normal(ns)
+            i_a += ns.current_std * next_normal(ns)
+            i_b += ns.current_std * next_normal(ns)
         if fp.enc_counts > 0:
             count = encoder_count(ps.theta_m, fp.enc_counts)
             theta_m = count * (two_pi / fp.enc_counts)
@@ -163,14 +179,14 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
             theta_m = ps.theta_m
             w_meas = w
         if noisy:
-            w_meas += noise_speed[j]
+            w_meas += ns.speed_std * n_speed
         theta_e = wrap_angle(F(pp.n_p * theta_m - two_pi * np.floor(pp.n_p * theta_m / two_pi)))
         firmware_tick(fp, fs, adc_sample(F(i_a), fp.adc_lsb, fp.adc_fs), adc_sample(F(i_b), fp.adc_lsb, fp.adc_fs),
-                      theta_e, F(w_meas), F(pp.v_dc), F(omega_ref[j]), F(omega_ref_rate[j]))
+                      theta_e, F(w_meas), F(pp.v_dc), F(ref), F(rate))
         if logging:
             row = log[j]
             row[0] = ps.t
-            row[1] = omega_ref[j]
+            row[1] = ref
             row[2] = ps.omega
             row[3] = w_meas
             row[4] = ps.i_d

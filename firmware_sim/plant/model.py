@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
-from firmware_sim.control.transforms import limit_magnitude, park
+from firmware_sim.control.transforms import inverse_park, limit_magnitude, park
+from firmware_sim.mcu.layout import PLANT_EXACT
 
 
 @jit
@@ -67,8 +68,129 @@ def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
 
 
 @jit
+def stator_current_step(i_alpha, i_beta, v_alpha, v_beta, theta_e, w_e, R_s, L, psi_f, h):
+    """Stationary-frame stator current after h (s), exact for a held voltage and a constant ω_e.
+
+    With L_d = L_q the α-β equations are linear: L di/dt = v − R i − e(t), whose back-EMF
+    e(t) = j ω_e ψ_f e^{j(θ_e + ω_e t)} turns at the constant electrical speed ω_e (rad/s). In complex
+    notation (x = x_α + j x_β, a = R/L, E = e^{−a h})::
+
+        i(h) = i(0)·E + (v/R)(1 − E) − (j ω_e ψ_f / L)·e^{jθ_e}·(e^{jω_e h} − E)/(a + jω_e)
+
+    Returns (i_α, i_β) (A) at t = h.
+    """
+    a = R_s / L
+    E = np.exp(-a * h)
+    g = (1.0 - E) / R_s
+    # q = (e^{jω_e h} − E)/(a + jω_e), in real arithmetic (a NaN, not an exception, if L = 0)
+    x_re = np.cos(w_e * h) - E
+    x_im = np.sin(w_e * h)
+    den = a * a + w_e * w_e
+    q_re = (x_re * a + x_im * w_e) / den
+    q_im = (x_im * a - x_re * w_e) / den
+    # the back-EMF term j·(ω_e ψ_f / L)·e^{jθ_e}·q
+    k = w_e * psi_f / L
+    c = np.cos(theta_e)
+    s = np.sin(theta_e)
+    p_re = c * q_re - s * q_im
+    p_im = s * q_re + c * q_im
+    return (i_alpha * E + v_alpha * g + k * p_im,
+            i_beta * E + v_beta * g - k * p_re)
+
+
+@jit
+def viscous_speed_step(omega, torque_avg, J, B, h):
+    """Speed (rad/s) after h (s) of J dω/dt = T − Bω with the torque T held at ``torque_avg`` (N·m).
+
+    Exact for constant T: ω(h) = ω e^{−Bh/J} + T (1 − e^{−Bh/J})/B (→ T h/J for B = 0).
+    """
+    x = B * h / J
+    if x == 0.0:
+        return omega + torque_avg * h / J
+    decay = np.exp(-x)
+    return omega * decay - torque_avg * (np.expm1(-x) / B)
+
+
+EXACT_MAX_COUPLING_STEP = 0.25
+"""Largest step of the exact integrator, in radians of the electromechanical natural frequency."""
+EXACT_MAX_SUBSTEPS = 1024
+"""Cap on the exact integrator's steps per tick."""
+
+
+@jit
+def exact_substeps(T_s, n_p, psi_f, J, L):
+    """Steps per tick the exact integrator needs so that h·ω_n <= EXACT_MAX_COUPLING_STEP.
+
+    It freezes the speed over a step, so it resolves the exchange between the back-EMF and the
+    torque only if the step is short against ω_n = n_p ψ_f √(1.5/(J L)) (rad/s), the natural frequency
+    of the loop ω → back-EMF → i_q → T_e → ω. The paper's motor has ω_n ≈ 570 rad/s: one step per
+    100 µs tick; a plant shifted to 1 % of its L and J needs about 60.
+    """
+    w_n = n_p * psi_f * np.sqrt(1.5 / (J * L))
+    steps = np.ceil(T_s * w_n / EXACT_MAX_COUPLING_STEP)
+    if not steps < EXACT_MAX_SUBSTEPS:  # also NaN or inf (L or J zero: the state turns NaN, as it should)
+        return EXACT_MAX_SUBSTEPS
+    return int(steps)
+
+
+@jit
+def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h):
+    """One step of h (s): exact electrical step at a predicted mid-step speed, trapezoidal torque.
+
+    1. ω_mid = ω + (h/2)·dω/dt at the start (the speed changes by < 1.3 rad/s per 100 µs tick at the
+       current limit, so the error of freezing it is second order);
+    2. currents from :func:`stator_current_step` with ω_e = n_p ω_mid (zero with the bridge open);
+    3. speed from :func:`viscous_speed_step` with the mean of the start and end torques T_e − T_L
+       (the load at the end evaluated at the predicted angle θ + h ω_mid);
+    4. angle by the trapezoidal rule on ω.
+    """
+    n_p = pp.n_p
+    t = ps.t
+    theta_e = n_p * ps.theta_m
+    T_L0 = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
+                       pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
+    T_e0 = electromagnetic_torque(ps.i_q, pp.psi_f, n_p)
+    w0 = ps.omega
+    w_mid = w0 + 0.5 * h * (T_e0 - T_L0 - pp.B * w0) / pp.J
+    theta_m_pred = ps.theta_m + h * w_mid
+    if pwm_on:
+        i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e)
+        i_alpha, i_beta = stator_current_step(i_alpha, i_beta, v_alpha, v_beta, theta_e, n_p * w_mid, pp.R_s,
+                                              pp.L, pp.psi_f, h)
+        i_d, i_q = park(i_alpha, i_beta, n_p * theta_m_pred)
+    else:
+        i_d, i_q = 0.0, 0.0
+    T_L1 = load_torque(t + h, n_p * theta_m_pred, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
+                       pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
+    T_e1 = electromagnetic_torque(i_q, pp.psi_f, n_p)
+    w1 = viscous_speed_step(w0, 0.5 * (T_e0 + T_e1 - T_L0 - T_L1), pp.J, pp.B, h)
+    ps.i_d, ps.i_q, ps.omega = i_d, i_q, w1
+    ps.theta_m = ps.theta_m + 0.5 * h * (w0 + w1)
+    ps.t = t + h
+
+
+@jit
+def _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h):
+    """One classical RK4 step of h (s) on (i_d, i_q, ω, θ_m)."""
+    t = ps.t
+    a, b, c, d = ps.i_d, ps.i_q, ps.omega, ps.theta_m
+    k1a, k1b, k1c, k1d = _rhs(t, a, b, c, d, v_alpha, v_beta, pwm_on, pp)
+    k2a, k2b, k2c, k2d = _rhs(t + 0.5 * h, a + 0.5 * h * k1a, b + 0.5 * h * k1b, c + 0.5 * h * k1c,
+                              d + 0.5 * h * k1d, v_alpha, v_beta, pwm_on, pp)
+    k3a, k3b, k3c, k3d = _rhs(t + 0.5 * h, a + 0.5 * h * k2a, b + 0.5 * h * k2b, c + 0.5 * h * k2c,
+                              d + 0.5 * h * k2d, v_alpha, v_beta, pwm_on, pp)
+    k4a, k4b, k4c, k4d = _rhs(t + h, a + h * k3a, b + h * k3b, c + h * k3c, d + h * k3d, v_alpha,
+                              v_beta, pwm_on, pp)
+    ps.i_d = a + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+    ps.i_q = b + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+    ps.omega = c + h / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
+    ps.theta_m = d + h / 6.0 * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
+    ps.t = t + h
+
+
+@jit
 def plant_advance(ps, pp, v_alpha, v_beta, pwm_on, T_s):
-    """Integrate the plant record ``ps`` over T_s (s) with RK4 in ``pp.substeps`` steps.
+    """Integrate the plant record ``ps`` over T_s (s) in ``pp.substeps`` steps of ``pp.integrator``.
 
     The inverter output (v_α, v_β) is limited to V_dc/√3 and held over the period. With the PWM off
     the bridge is open: the currents are zero (the back-EMF stays below V_dc, so no diode conducts)
@@ -79,27 +201,19 @@ def plant_advance(ps, pp, v_alpha, v_beta, pwm_on, T_s):
         ps.i_d = 0.0
         ps.i_q = 0.0
     n = int(pp.substeps)
+    exact = pp.integrator == PLANT_EXACT
+    if exact:
+        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
     h = T_s / n
-    t = ps.t
-    a, b, c, d = ps.i_d, ps.i_q, ps.omega, ps.theta_m
+    t_end = ps.t + T_s
     for _ in range(n):
-        k1a, k1b, k1c, k1d = _rhs(t, a, b, c, d, v_alpha, v_beta, pwm_on, pp)
-        k2a, k2b, k2c, k2d = _rhs(t + 0.5 * h, a + 0.5 * h * k1a, b + 0.5 * h * k1b, c + 0.5 * h * k1c,
-                                  d + 0.5 * h * k1d, v_alpha, v_beta, pwm_on, pp)
-        k3a, k3b, k3c, k3d = _rhs(t + 0.5 * h, a + 0.5 * h * k2a, b + 0.5 * h * k2b, c + 0.5 * h * k2c,
-                                  d + 0.5 * h * k2d, v_alpha, v_beta, pwm_on, pp)
-        k4a, k4b, k4c, k4d = _rhs(t + h, a + h * k3a, b + h * k3b, c + h * k3c, d + h * k3d, v_alpha,
-                                  v_beta, pwm_on, pp)
-        a += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        b += h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-        c += h / 6.0 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
-        d += h / 6.0 * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
-        t += h
+        if exact:
+            _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h)
+        else:
+            _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h)
     two_pi = 2.0 * np.pi
-    ps.i_d, ps.i_q, ps.omega = a, b, c
-    ps.theta_m = d - two_pi * np.floor(d / two_pi)
-    ps.t = t
-    theta_e = pp.n_p * ps.theta_m
+    ps.theta_m = ps.theta_m - two_pi * np.floor(ps.theta_m / two_pi)
+    ps.t = t_end
     ps.T_e = electromagnetic_torque(ps.i_q, pp.psi_f, pp.n_p)
-    ps.T_L = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
-                         pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
+    ps.T_L = load_torque(t_end, pp.n_p * ps.theta_m, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
+                         pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
