@@ -15,6 +15,7 @@ import pytest
 from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import Codec, load_bench_db, load_drive_db
 from firmware_sim.can_node.e2e import e2e_p01_crc
+from firmware_sim.config import CONTROLLER_NAMES
 from firmware_sim.can_node.node import NodeCfg
 from firmware_sim.config import DriveCfg
 from firmware_sim.mcu import layout
@@ -326,7 +327,7 @@ def _outside_dbc(rig):
 
 
 def _controller_outside_dbc(rig):
-    return rig.raw_protected("ControllerSelect", Controller=7, GainSource=0)
+    return rig.raw_protected("ControllerSelect", Controller=len(CONTROLLER_NAMES), GainSource=0)  # one past the table
 
 
 def _param_op_outside_dbc(rig):
