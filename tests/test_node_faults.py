@@ -15,9 +15,8 @@ import pytest
 from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import Codec, load_bench_db, load_drive_db
 from firmware_sim.can_node.e2e import e2e_p01_crc
-from firmware_sim.config import CONTROLLER_NAMES
 from firmware_sim.can_node.node import NodeCfg
-from firmware_sim.config import DriveCfg
+from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
 from firmware_sim.mcu import layout
 
 S = State
