@@ -66,7 +66,7 @@ def test_simulate_cli_writes_series_plot_and_json(tmp_path):
     assert (tmp_path / "speed_iq.png").stat().st_size > 10_000
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0]
     assert header.split(",") == ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q",
-                                 "T_e", "T_L"]
+                                 "T_e", "T_L", "T_L_hat"]
 
 
 def test_simulate_cli_drive_settings_override(tmp_path):
