@@ -358,10 +358,12 @@ def suspicious(data: ReportData) -> list[str]:
 # ------------------------------------------------------------------------------- 5. sensitivity
 
 def sensitivity_section(data: ReportData) -> list[str]:
-    lines = ["## 5. Sensitivity: speed-loop rate and gain source", "",
+    lines = ["## 5. Sensitivity: speed-loop rate, gain source and inverter model", "",
              "Key metrics (those the paper gives numbers for) with the speed loop at "
              f"{_rate(data, 1)} and at 1 kHz (`speed_loop_divider=10`, current loop unchanged), and, for PTASMSC "
-             "V1/V2, with Table 3's printed gains (`gains=\"paper-table\"`) instead of the equations.", ""]
+             "V1/V2, with Table 3's printed gains (`gains=\"paper-table\"`) instead of the equations; and with "
+             "the switching inverter (`inverter=\"switching\"`: SVPWM at the tick rate, the switch intervals "
+             "integrated exactly, dead time and device drop) instead of the average-value one.", ""]
     variants = [SensitivityVariant("base", "base", (), None), *data.variants]
     for case, sc in data.scenarios.items():
         metrics = _paper_metrics(sc)
