@@ -2,15 +2,17 @@
 
 import math
 
+import numba
 import numpy as np
 import pytest
 
 from firmware_sim.config import DriveCfg
-from firmware_sim.control.transforms import inverse_clarke
+from firmware_sim.control.transforms import inverse_clarke, inverse_park
 from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError
 from firmware_sim.mcu.layout import LOG_COLUMNS
 from firmware_sim.plant.inverter import period_mean_voltage, svpwm_duties, switching_segments
+from firmware_sim.plant.model import plant_integrate
 from host.scenario import load_scenario
 from host.simulate import simulate
 
@@ -100,3 +102,47 @@ def test_inverter_settings_are_checked():
         DriveCfg(dead_time_s=1e-5)
     with pytest.raises(ConfigError, match="device_drop_v"):
         DriveCfg(device_drop_v=-1.0)
+
+
+@numba.njit(cache=False)
+def _period_trajectory(ps_arr, pp_arr, segments, n):
+    """Stationary currents (A) at every interval edge of one period, integrating the plant interval by interval."""
+    ps = ps_arr[0]
+    pp = pp_arr[0]
+    out = np.empty((n + 1, 2))
+    out[0, 0], out[0, 1] = inverse_park(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
+    for k in range(n):
+        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, segments[k, 0], 1)
+        out[k + 1, 0], out[k + 1, 1] = inverse_park(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
+    return out
+
+
+def _ideal_ripple(segments, L):
+    """Ripple of an ideal inductor, ∫(v − v̄)/L dt, at the interval edges (A): the analytic SVPWM ripple."""
+    mean = np.array(period_mean_voltage(segments, len(segments)))
+    steps = segments[:, :1] * (segments[:, 1:] - mean) / L
+    return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
+
+
+@pytest.mark.parametrize("v_ref", [(150.0, 0.0), (80.0, 120.0), (-30.0, -200.0)])
+def test_plant_current_ripple_is_the_analytic_svpwm_ripple_and_sampling_sees_its_mean(v_ref):
+    d = Drive(cfg=DriveCfg(inverter="switching"))
+    pp, ps = d.plant_params.copy(), d.plant_state.copy()
+    m = d.motor
+    seg = np.empty((7, 3))
+    n = switching_segments(*v_ref, 0.0, 0.0, 0.0, V_DC, T_S, 0.0, 0.0, seg)
+    traj = _period_trajectory(ps, pp, seg, n)  # standstill, zero current: ripple plus the mean voltage's drift
+    t = np.concatenate([[0.0], np.cumsum(seg[:n, 0])])
+    mean = np.array(period_mean_voltage(seg, n))
+    drift = np.outer(-np.expm1(-m.R_s * t / m.L), mean) / m.R_s  # the mean voltage's RL response
+    ripple = _ideal_ripple(seg[:n], m.L)
+    pp_ideal = np.ptp(ripple, axis=0)
+    assert np.max(pp_ideal) > 1.0  # amperes: V_dc·T_s/L scale (the average model has none)
+    # the plant's within-period current is the ideal-inductor ripple on top of it (R damps the ripple by < R·T_s/L)
+    assert np.max(np.abs(traj - drift - ripple)) < 0.025 * np.max(pp_ideal)  # measured: 1.2 %
+    # centre-aligned PWM: the ripple is odd about T_s/2, so its period mean is zero and the sample at the
+    # period start (the ADC instant) reads the mean current
+    r = ripple
+    dt = np.diff(t)
+    period_mean = np.sum(0.5 * (r[1:] + r[:-1]) * dt[:, None], axis=0) / T_S
+    assert np.all(np.abs(period_mean) < 1e-9 * max(1.0, np.max(pp_ideal)))
