@@ -122,7 +122,7 @@ def test_after_the_watchdog_trips_the_drive_ramps_down_and_opens_the_bridge(node
     assert -np.diff(ramp) == pytest.approx(decel * SLICE, abs=2e-3)  # the quick-stop ramp, not a coast
     assert abs(speeds[-1]) < rig.node.cfg.stop_speed_rad_s
     t_stop = rig.named("Heartbeat", since)[-1].t - t_trip
-    assert SPEED / decel <= t_stop <= SPEED / decel + 0.030
+    assert SPEED / decel - 1e-9 <= t_stop <= SPEED / decel + 0.030  # frame times: 0.05 may come out as 0.0499…
     # a coasting motor would still turn at SPEED * exp(-t B/J) = 84 rad/s after 60 ms
     rig.step(100)
     assert abs(rig.speed()) < 2.0 and rig.node.state == S.FAULT

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
-from firmware_sim.control.transforms import inverse_park, limit_magnitude, park
+from firmware_sim.control.transforms import limit_magnitude, park
 from firmware_sim.mcu.layout import PLANT_EXACT
 
 
@@ -68,47 +68,44 @@ def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
 
 
 @jit
-def stator_current_step(i_alpha, i_beta, v_alpha, v_beta, theta_e, w_e, R_s, L, psi_f, h):
-    """Stationary-frame stator current after h (s), exact for a held voltage and a constant ω_e.
+def dq_current_step(i_d, i_q, v_alpha, v_beta, theta_e, w_r, omega, R_s, L, psi_f, n_p, h):
+    """Exact d-q current response over a step of h (s) to a held voltage and a speed ramp.
 
-    With L_d = L_q the α-β equations are linear: L di/dt = v − R i − e(t), whose back-EMF
-    e(t) = j ω_e ψ_f e^{j(θ_e + ω_e t)} turns at the constant electrical speed ω_e (rad/s). In complex
-    notation (x = x_α + j x_β, a = R/L, E = e^{−a h})::
+    In the rotor frame, with z = i_d + j i_q, the held stationary voltage v = v_α + j v_β seen as
+    v·e^{−jθ(t)}, θ(t) = θ_e + ω_r t, L_d = L_q = L, and the speed ω(t) = ω + α t in the back-EMF
+    (eq. 1)::
 
-        i(h) = i(0)·E + (v/R)(1 − E) − (j ω_e ψ_f / L)·e^{jθ_e}·(e^{jω_e h} − E)/(a + jω_e)
+        L dz/dt = v e^{−jθ(t)} − (R + jω_r L) z − j n_p ψ_f (ω + α t)
 
-    Returns (i_α, i_β) (A) at t = h.
+    ω_r (electrical rad/s) is the frozen speed of the frame rotation and cross-coupling. The response
+    is linear in the unknown acceleration α (rad/s²), z = z_0 + α z_α. With a = R/L, b = a + jω_r,
+    w = v e^{−jθ_e}/R, G = −j n_p ψ_f/L, E = e^{−bh}, B = (1 − E)/b, W = (1 − e^{−jω_r h})/(jω_r)::
+
+        z_0(h) = z(0) E + w (e^{−jω_r h} − E) + (G ω/b)(1 − E)      z_α(h) = G (h − B)/b
+        ∫z_0   = z(0) B + w (W − B) + (G ω/b)(h − B)                 ∫z_α   = G (h²/2 − (h − B)/b)/b
+
+    Returns (i_d, i_q at h for α = 0; d(i_d, i_q)/dα at h; mean i_q over the step for α = 0;
+    d(mean i_q)/dα), in A and A·s²/rad.
     """
     a = R_s / L
-    E = np.exp(-a * h)
-    g = (1.0 - E) / R_s
-    # q = (e^{jω_e h} − E)/(a + jω_e), in real arithmetic (a NaN, not an exception, if L = 0)
-    x_re = np.cos(w_e * h) - E
-    x_im = np.sin(w_e * h)
-    den = a * a + w_e * w_e
-    q_re = (x_re * a + x_im * w_e) / den
-    q_im = (x_im * a - x_re * w_e) / den
-    # the back-EMF term j·(ω_e ψ_f / L)·e^{jθ_e}·q
-    k = w_e * psi_f / L
-    c = np.cos(theta_e)
-    s = np.sin(theta_e)
-    p_re = c * q_re - s * q_im
-    p_im = s * q_re + c * q_im
-    return (i_alpha * E + v_alpha * g + k * p_im,
-            i_beta * E + v_beta * g - k * p_re)
-
-
-@jit
-def viscous_speed_step(omega, torque_avg, J, B, h):
-    """Speed (rad/s) after h (s) of J dω/dt = T − Bω with the torque T held at ``torque_avg`` (N·m).
-
-    Exact for constant T: ω(h) = ω e^{−Bh/J} + T (1 − e^{−Bh/J})/B (→ T h/J for B = 0).
-    """
-    x = B * h / J
-    if x == 0.0:
-        return omega + torque_avg * h / J
-    decay = np.exp(-x)
-    return omega * decay - torque_avg * (np.expm1(-x) / B)
+    phi = w_r * h
+    turn = complex(np.cos(phi), -np.sin(phi))  # e^{−jω_r h}
+    E = np.exp(-a * h) * turn
+    b = complex(a, w_r)
+    B = (1.0 - E) / b
+    if abs(phi) < 1e-4:  # series of sin φ/φ and (1 − cos φ)/φ
+        W = h * complex(1.0 - phi * phi / 6.0, -0.5 * phi)
+    else:
+        W = h * complex(np.sin(phi) / phi, -(1.0 - np.cos(phi)) / phi)
+    z = complex(i_d, i_q)
+    w = complex(v_alpha, v_beta) * complex(np.cos(theta_e), -np.sin(theta_e)) / R_s
+    G = complex(0.0, -n_p * psi_f / L)
+    emf = G * omega / b
+    z0 = z * E + w * (turn - E) + emf * (1.0 - E)
+    z_alpha = G * (h - B) / b
+    mean0 = (z * B + w * (W - B) + emf * (h - B)).imag / h
+    mean_alpha = (G * (0.5 * h * h - (h - B) / b) / b).imag / h
+    return z0.real, z0.imag, z_alpha.real, z_alpha.imag, mean0, mean_alpha
 
 
 EXACT_MAX_COUPLING_STEP = 0.25
@@ -135,36 +132,35 @@ def exact_substeps(T_s, n_p, psi_f, J, L):
 
 @jit
 def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h):
-    """One step of h (s): exact electrical step at a predicted mid-step speed, trapezoidal torque.
+    """One step of h (s): exact electrical response, the speed ramp solved with it, trapezoidal angle.
 
-    1. ω_mid = ω + (h/2)·dω/dt at the start (the speed changes by < 1.3 rad/s per 100 µs tick at the
-       current limit, so the error of freezing it is second order);
-    2. currents from :func:`stator_current_step` with ω_e = n_p ω_mid (zero with the bridge open);
-    3. speed from :func:`viscous_speed_step` with the mean of the start and end torques T_e − T_L
-       (the load at the end evaluated at the predicted angle θ + h ω_mid);
-    4. angle by the trapezoidal rule on ω.
+    The speed is taken as a ramp ω + α t over the step. :func:`dq_current_step` gives the currents,
+    and their mean, as linear functions of α; the mean torque balance
+    J α = K_t·mean(i_q) − mean(T_L) − B (ω + α h/2) then fixes α (implicitly: the back-EMF ↔ torque
+    loop cannot go unstable). The frame rotation uses the speed predicted at mid-step from the start
+    torque (a second-order effect). The load's end value is taken at the predicted angle.
     """
     n_p = pp.n_p
     t = ps.t
     theta_e = n_p * ps.theta_m
     T_L0 = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
                        pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
-    T_e0 = electromagnetic_torque(ps.i_q, pp.psi_f, n_p)
     w0 = ps.omega
-    w_mid = w0 + 0.5 * h * (T_e0 - T_L0 - pp.B * w0) / pp.J
-    theta_m_pred = ps.theta_m + h * w_mid
-    if pwm_on:
-        i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e)
-        i_alpha, i_beta = stator_current_step(i_alpha, i_beta, v_alpha, v_beta, theta_e, n_p * w_mid, pp.R_s,
-                                              pp.L, pp.psi_f, h)
-        i_d, i_q = park(i_alpha, i_beta, n_p * theta_m_pred)
-    else:
-        i_d, i_q = 0.0, 0.0
-    T_L1 = load_torque(t + h, n_p * theta_m_pred, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
+    w_mid = w0 + 0.5 * h * (electromagnetic_torque(ps.i_q, pp.psi_f, n_p) - T_L0 - pp.B * w0) / pp.J
+    T_L1 = load_torque(t + h, n_p * (ps.theta_m + h * w_mid), pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
                        pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
-    T_e1 = electromagnetic_torque(i_q, pp.psi_f, n_p)
-    w1 = viscous_speed_step(w0, 0.5 * (T_e0 + T_e1 - T_L0 - T_L1), pp.J, pp.B, h)
-    ps.i_d, ps.i_q, ps.omega = i_d, i_q, w1
+    K_t = electromagnetic_torque(1.0, pp.psi_f, n_p)
+    if pwm_on:
+        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step(ps.i_d, ps.i_q, v_alpha, v_beta, theta_e, n_p * w_mid,
+                                                          w0, pp.R_s, pp.L, pp.psi_f, n_p, h)
+    else:
+        d0, q0, d_a, q_a, mean0, mean_a = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    alpha = ((K_t * mean0 - 0.5 * (T_L0 + T_L1) - pp.B * w0)
+             / (pp.J - K_t * mean_a + 0.5 * pp.B * h))
+    w1 = w0 + alpha * h
+    ps.i_d = d0 + alpha * d_a
+    ps.i_q = q0 + alpha * q_a
+    ps.omega = w1
     ps.theta_m = ps.theta_m + 0.5 * h * (w0 + w1)
     ps.t = t + h
 
