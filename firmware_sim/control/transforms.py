@@ -26,19 +26,27 @@ def inverse_clarke(x_alpha, x_beta):
 
 
 @jit
+def park_cs(x_alpha, x_beta, c, s):
+    """Stationary α, β to rotor d, q, given c = cos θ_e and s = sin θ_e."""
+    return c * x_alpha + s * x_beta, -s * x_alpha + c * x_beta
+
+
+@jit
+def inverse_park_cs(x_d, x_q, c, s):
+    """Rotor d, q to stationary α, β, given c = cos θ_e and s = sin θ_e."""
+    return c * x_d - s * x_q, s * x_d + c * x_q
+
+
+@jit
 def park(x_alpha, x_beta, theta_e):
     """Stationary α, β to rotor d, q at electrical angle θ_e (rad)."""
-    c = np.cos(theta_e)
-    s = np.sin(theta_e)
-    return c * x_alpha + s * x_beta, -s * x_alpha + c * x_beta
+    return park_cs(x_alpha, x_beta, np.cos(theta_e), np.sin(theta_e))
 
 
 @jit
 def inverse_park(x_d, x_q, theta_e):
     """Rotor d, q at electrical angle θ_e (rad) to stationary α, β."""
-    c = np.cos(theta_e)
-    s = np.sin(theta_e)
-    return c * x_d - s * x_q, s * x_d + c * x_q
+    return inverse_park_cs(x_d, x_q, np.cos(theta_e), np.sin(theta_e))
 
 
 @jit

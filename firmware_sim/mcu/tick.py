@@ -22,6 +22,7 @@ from firmware_sim.control.transforms import (
     clarke,
     inverse_clarke,
     inverse_park,
+    inverse_park_cs,
     limit_magnitude,
     park,
     wrap_angle,
@@ -37,7 +38,7 @@ from firmware_sim.mcu.layout import (
 )
 from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
-from firmware_sim.plant.model import plant_advance
+from firmware_sim.plant.model import plant_advance_cs
 
 
 @jit
@@ -157,7 +158,9 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
             ref = omega_ref0 + (omega_ref_rate * j) * pp.T_s
             rate = omega_ref_rate
         theta_e_true = pp.n_p * ps.theta_m
-        i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e_true)
+        cos_e = np.cos(theta_e_true)
+        sin_e = np.sin(theta_e_true)
+        i_alpha, i_beta = inverse_park_cs(ps.i_d, ps.i_q, cos_e, sin_e)
         i_a, i_b = inverse_clarke(i_alpha, i_beta)
         w = ps.omega
         n_speed = 0.0
@@ -197,7 +200,7 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
             row[9] = ps.T_e
             row[10] = ps.T_L
             row[11] = fs.s
-        plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
+        plant_advance_cs(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s, cos_e, sin_e)
         ps.v_alpha = float(fs.v_alpha)
         ps.v_beta = float(fs.v_beta)
         ps.pwm_on = float(fs.pwm_on)

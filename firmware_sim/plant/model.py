@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
-from firmware_sim.control.transforms import limit_magnitude, park
+from firmware_sim.control.transforms import limit_magnitude, park, park_cs
 from firmware_sim.mcu.layout import PLANT_EXACT
 
 
@@ -68,17 +68,17 @@ def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
 
 
 @jit
-def dq_current_step(i_d, i_q, v_alpha, v_beta, theta_e, w_r, omega, R_s, L, psi_f, n_p, h):
+def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
     """Exact d-q current response over a step of h (s) to a held voltage and a speed ramp.
 
-    In the rotor frame, with z = i_d + j i_q, the held stationary voltage v = v_α + j v_β seen as
-    v·e^{−jθ(t)}, θ(t) = θ_e + ω_r t, L_d = L_q = L, and the speed ω(t) = ω + α t in the back-EMF
-    (eq. 1)::
+    In the rotor frame, with z = i_d + j i_q, the held stationary voltage v seen as v·e^{−jθ(t)},
+    θ(t) = θ_e + ω_r t, L_d = L_q = L, and the speed ω(t) = ω + α t in the back-EMF (eq. 1)::
 
         L dz/dt = v e^{−jθ(t)} − (R + jω_r L) z − j n_p ψ_f (ω + α t)
 
     ω_r (electrical rad/s) is the frozen speed of the frame rotation and cross-coupling. The response
-    is linear in the unknown acceleration α (rad/s²), z = z_0 + α z_α. With a = R/L, b = a + jω_r,
+    is linear in the unknown acceleration α (rad/s²), z = z_0 + α z_α. The voltage is given as
+    v_d + j v_q = v e^{−jθ_e}, in the rotor frame at the start of the step. With a = R/L, b = a + jω_r,
     w = v e^{−jθ_e}/R, G = −j n_p ψ_f/L, E = e^{−bh}, B = (1 − E)/b, W = (1 − e^{−jω_r h})/(jω_r)::
 
         z_0(h) = z(0) E + w (e^{−jω_r h} − E) + (G ω/b)(1 − E)      z_α(h) = G (h − B)/b
@@ -89,22 +89,27 @@ def dq_current_step(i_d, i_q, v_alpha, v_beta, theta_e, w_r, omega, R_s, L, psi_
     """
     a = R_s / L
     phi = w_r * h
-    turn = complex(np.cos(phi), -np.sin(phi))  # e^{−jω_r h}
+    c_phi = np.cos(phi)
+    s_phi = np.sin(phi)
+    turn = complex(c_phi, -s_phi)  # e^{−jω_r h}
     E = np.exp(-a * h) * turn
-    b = complex(a, w_r)
-    B = (1.0 - E) / b
+    inv_b = complex(a, -w_r) / (a * a + w_r * w_r)  # 1/b, so that no complex division is left
+    one_minus_E = 1.0 - E
+    B = one_minus_E * inv_b
+    h_minus_B = h - B
     if abs(phi) < 1e-4:  # series of sin φ/φ and (1 − cos φ)/φ
-        W = h * complex(1.0 - phi * phi / 6.0, -0.5 * phi)
+        W = complex(h * (1.0 - phi * phi / 6.0), -0.5 * h * phi)
     else:
-        W = h * complex(np.sin(phi) / phi, -(1.0 - np.cos(phi)) / phi)
+        W = complex(s_phi / w_r, (c_phi - 1.0) / w_r)
     z = complex(i_d, i_q)
-    w = complex(v_alpha, v_beta) * complex(np.cos(theta_e), -np.sin(theta_e)) / R_s
+    w = complex(v_d, v_q) * (1.0 / R_s)
     G = complex(0.0, -n_p * psi_f / L)
-    emf = G * omega / b
-    z0 = z * E + w * (turn - E) + emf * (1.0 - E)
-    z_alpha = G * (h - B) / b
-    mean0 = (z * B + w * (W - B) + emf * (h - B)).imag / h
-    mean_alpha = (G * (0.5 * h * h - (h - B) / b) / b).imag / h
+    emf = (G * omega) * inv_b
+    z0 = z * E + w * (turn - E) + emf * one_minus_E
+    G_over_b = G * inv_b
+    z_alpha = G_over_b * h_minus_B
+    mean0 = (z * B + w * (W - B) + emf * h_minus_B).imag / h
+    mean_alpha = (G_over_b * (0.5 * h * h - h_minus_B * inv_b)).imag / h
     return z0.real, z0.imag, z_alpha.real, z_alpha.imag, mean0, mean_alpha
 
 
@@ -131,14 +136,15 @@ def exact_substeps(T_s, n_p, psi_f, J, L):
 
 
 @jit
-def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h):
+def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     """One step of h (s): exact electrical response, the speed ramp solved with it, trapezoidal angle.
 
     The speed is taken as a ramp ω + α t over the step. :func:`dq_current_step` gives the currents,
     and their mean, as linear functions of α; the mean torque balance
     J α = K_t·mean(i_q) − mean(T_L) − B (ω + α h/2) then fixes α (implicitly: the back-EMF ↔ torque
-    loop cannot go unstable). The frame rotation uses the speed predicted at mid-step from the start
-    torque (a second-order effect). The load's end value is taken at the predicted angle.
+    loop cannot go unstable). cos_e, sin_e are of the electrical angle at the start. The frame rotation
+    uses the speed predicted at mid-step from the start torque (a second-order effect). The load's end
+    value is taken at the predicted angle.
     """
     n_p = pp.n_p
     t = ps.t
@@ -151,8 +157,9 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h):
                        pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
     K_t = electromagnetic_torque(1.0, pp.psi_f, n_p)
     if pwm_on:
-        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step(ps.i_d, ps.i_q, v_alpha, v_beta, theta_e, n_p * w_mid,
-                                                          w0, pp.R_s, pp.L, pp.psi_f, n_p, h)
+        v_d, v_q = park_cs(v_alpha, v_beta, cos_e, sin_e)
+        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step(ps.i_d, ps.i_q, v_d, v_q, n_p * w_mid, w0, pp.R_s, pp.L,
+                                                          pp.psi_f, n_p, h)
     else:
         d0, q0, d_a, q_a, mean0, mean_a = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     alpha = ((K_t * mean0 - 0.5 * (T_L0 + T_L1) - pp.B * w0)
@@ -190,8 +197,16 @@ def plant_advance(ps, pp, v_alpha, v_beta, pwm_on, T_s):
 
     The inverter output (v_α, v_β) is limited to V_dc/√3 and held over the period. With the PWM off
     the bridge is open: the currents are zero (the back-EMF stays below V_dc, so no diode conducts)
-    and the rotor coasts.
+    and the rotor coasts. With the exact integrator the steps are at least :func:`exact_substeps`.
     """
+    theta_e = pp.n_p * ps.theta_m
+    plant_advance_cs(ps, pp, v_alpha, v_beta, pwm_on, T_s, np.cos(theta_e), np.sin(theta_e))
+
+
+@jit
+def plant_advance_cs(ps, pp, v_alpha, v_beta, pwm_on, T_s, cos_e, sin_e):
+    """:func:`plant_advance`, given cos and sin of the electrical angle n_p·θ_m at the start (the tick
+    has them from sampling the currents)."""
     v_alpha, v_beta = limit_magnitude(v_alpha, v_beta, pp.v_dc / np.sqrt(3.0))
     if not pwm_on:
         ps.i_d = 0.0
@@ -202,9 +217,13 @@ def plant_advance(ps, pp, v_alpha, v_beta, pwm_on, T_s):
         n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
     h = T_s / n
     t_end = ps.t + T_s
-    for _ in range(n):
+    for k in range(n):
         if exact:
-            _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h)
+            if k > 0:
+                theta_e = pp.n_p * ps.theta_m
+                cos_e = np.cos(theta_e)
+                sin_e = np.sin(theta_e)
+            _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e)
         else:
             _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h)
     two_pi = 2.0 * np.pi
