@@ -112,7 +112,9 @@ def _period_trajectory(ps_arr, pp_arr, segments, n):
     out = np.empty((n + 1, 2))
     out[0, 0], out[0, 1] = inverse_park(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
     for k in range(n):
-        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, segments[k, 0], 1)
+        theta_e = pp.n_p * ps.theta_m
+        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, segments[k, 0], 1, np.cos(theta_e),
+                        np.sin(theta_e))
         out[k + 1, 0], out[k + 1, 1] = inverse_park(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
     return out
 

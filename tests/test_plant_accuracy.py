@@ -24,6 +24,7 @@ from functools import cache
 from pathlib import Path
 
 from firmware_sim.config import CONTROLLER_NAMES
+from firmware_sim.control.presets import split_observer
 from host.scenario import Scenario, load_scenario, scenario_paths
 from host.simulate import simulate
 
@@ -37,6 +38,9 @@ IDEAL_FLOOR = {"iq_ripple_pp_a": 1e-3, "speed_ripple_pp_rad_s": 1e-4, "tracking_
 """Absolute floors (A, rad/s, rad/s, rad) with an ideal ADC: 1/30 of the 12-bit ADC step and its speed
 equivalents; a converged loop with no disturbance sits below them."""
 STEP_REL = 0.005
+PLANT_CHECK_CONTROLLERS = tuple(c for c in CONTROLLER_NAMES if not split_observer(c)[1])
+"""The base laws. Their ``*-dob`` variants drive the same plant code, but with the load cancelled their
+ripple metrics sit at the numerical floor (1e-4 rad/s, 0.01 % THD), where a 20 % difference is noise."""
 RIPPLE_REL = 0.05
 
 
@@ -59,7 +63,7 @@ def _is_ripple(sc: Scenario, key: str) -> bool:
 def _pairs(settings: dict[str, object]):
     """(scenario, controller, key, exact value, reference value) for every metric of every report run."""
     for sc in _scenarios():
-        for ctrl in CONTROLLER_NAMES:
+        for ctrl in PLANT_CHECK_CONTROLLERS:
             ref = _metrics(sc.name, ctrl, tuple({**settings, **REFERENCE}.items()))
             exact = _metrics(sc.name, ctrl, tuple(settings.items()))
             assert exact.keys() == ref.keys()

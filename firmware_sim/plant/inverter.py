@@ -135,4 +135,6 @@ def switching_advance(ps, pp, v_alpha, v_beta, segments):
     for k in range(n):
         duration = segments[k, 0]
         steps = max(1, int(np.ceil(duration / h_max - 1e-9)))
-        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, duration, steps)
+        theta_e = pp.n_p * ps.theta_m
+        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, duration, steps, np.cos(theta_e),
+                        np.sin(theta_e))
