@@ -176,3 +176,15 @@ def test_dob_names_map_to_their_base_laws_and_observer_settings_are_checked():
         DriveCfg(observer_bandwidth_rad_s=0.0)
     with pytest.raises(ConfigError, match="observer_noise_floor_rad_s"):
         DriveCfg(observer_noise_floor_rad_s=-1.0)
+
+
+@pytest.mark.parametrize("controller", ["pi-dob", "ptasmsc-v2-dob"])
+def test_current_and_voltage_saturation_do_not_wind_the_observer_up(controller):
+    """200 → 300 rad/s under 2 N·m: i_q* at the limit, i_q up to ~30 A behind it; T̂_L stays on T_L."""
+    d = _steady_drive(controller)
+    d.run(3000, 200.0, load_nm=2.0)
+    log = d.run(3000, 300.0, load_nm=2.0, log=True)
+    lag = np.abs(log[:, COL("i_q_ref")] - log[:, COL("i_q")])
+    assert lag.max() > 20.0 and np.abs(log[:, COL("i_q_ref")]).max() == pytest.approx(35.0, abs=1e-3)
+    assert np.abs(log[:, COL("T_L_hat")] - 2.0).max() < 0.1  # fed i_q* it would be off by K_t·20 A = 22 N·m
+    assert log[-1, COL("omega")] == pytest.approx(300.0, abs=0.05)
