@@ -95,12 +95,15 @@ def current_loop_rise_time(motor: MotorPars, cfg: DriveCfg, omega: float, i_q0: 
     then gives di_q/dt = α_c (I_max − i_q), so ΔI takes (1/α_c)·ln((I_max − i0)/(I_max − i0 − ΔI));
     and never faster than the inverter's voltage headroom allows (``current_slew_time``).
     """
-    i_max = cfg.current_limit_a
-    room = i_max - i_q0
+    return max(pi_rise_time(cfg, i_q0, delta_i), current_slew_time(motor, cfg, omega, i_q0, delta_i))
+
+
+def pi_rise_time(cfg: DriveCfg, i_q0: float, delta_i: float) -> float:
+    """(1/α_c)·ln((I_max − i0)/(I_max − i0 − ΔI)) (s): the current PI's rise under i_q* = I_max, unlimited voltage."""
+    room = cfg.current_limit_a - i_q0
     if delta_i >= room:
         return math.inf
-    t_pi = math.log(room / (room - delta_i)) / cfg.current_bandwidth
-    return max(t_pi, current_slew_time(motor, cfg, omega, i_q0, delta_i))
+    return math.log(room / (room - delta_i)) / cfg.current_bandwidth
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +116,7 @@ class DropBudget:
     T_s: float
     T_speed: float
     rise: float
+    rise_pi: float
     slew: float
     observer: float
     current_lag: float
@@ -141,7 +145,7 @@ def drop_budget(sc: Scenario, cfg: DriveCfg, motor: MotorPars | None = None) -> 
     di = (after - before) / motor.K_t
     T_speed = cfg.T_s * cfg.speed_loop_divider
     return DropBudget(step_nm=after - before, omega=omega, J=motor.J, T_s=cfg.T_s, T_speed=T_speed,
-                      rise=current_loop_rise_time(motor, cfg, omega, i0, di),
+                      rise=current_loop_rise_time(motor, cfg, omega, i0, di), rise_pi=pi_rise_time(cfg, i0, di),
                       slew=current_slew_time(motor, cfg, omega, i0, di),
                       observer=2.0 / cfg.observer_bandwidth_rad_s, current_lag=1.0 / cfg.current_bandwidth)
 
@@ -225,8 +229,10 @@ def _budget_lines(data: ReportData, dob_drop: float | None) -> list[str]:
     rows = [
         ["deceleration T_L/J", f"{rate:.4g} rad/s²", f"{rate / 1000:.3g} rad/s per ms of delay"],
         [f"current rise t_rise for ΔI = {b.step_nm / MotorPars().K_t:.2f} A with i_q* = I_max",
-         f"{b.rise * us:.1f} µs", f"max((1/α_c)·ln((I_max − i0)/(I_max − i0 − ΔI)), voltage headroom "
-         f"{b.slew * us:.1f} µs); α_c = {cfg.current_bandwidth:g} rad/s"],
+         f"{b.rise * us:.1f} µs", f"max(current PI (1/α_c)·ln((I_max − i0)/(I_max − i0 − ΔI)) = "
+         f"{b.rise_pi * us:.1f} µs, voltage headroom L·ΔI/(V_dc/√3 − R i_q − ω_e ψ_f) = {b.slew * us:.1f} µs); "
+         f"α_c = {cfg.current_bandwidth:g} rad/s: the {'voltage headroom' if b.slew >= b.rise_pi else 'current PI'} "
+         "sets it"],
         ["**bound for this current loop** (T_L/J)·(T_s + t_rise/2), any arrival phase",
          fmt(b.bound, "speed_drop_rad_s"),
          f"T_s = {b.T_s * us:g} µs"],
@@ -284,7 +290,24 @@ def _variant_lines(data: ReportData) -> list[str]:
             "The drop falls as the observer's bandwidth rises until the current loop and the sampling delays "
             "dominate; a faster current loop lowers it further. Without the noise adaptation a fixed ω_o passes "
             "the speed-sensor noise to the rotor (Case 6(4)).", "",
-            *_table(["Case", "Controller", "Variant", "Metric"], rows), ""]
+            *_table(["Case", "Controller", "Variant", "Metric"], rows), "", *_shares(data)]
+
+
+def _shares(data: ReportData) -> list[str]:
+    """One computed sentence: how much doubling the observer or the current-loop bandwidth changes the drop."""
+    base = _metric(data, LOAD_CASE, FIGURE_CONTROLLER, "speed_drop_rad_s")
+    fast_obs = _metric(data, LOAD_CASE, FIGURE_CONTROLLER, "speed_drop_rad_s", "obs8000")
+    fast_cur = _metric(data, LOAD_CASE, FIGURE_CONTROLLER, "speed_drop_rad_s", "cur4000")
+    noisy = _metric(data, NOISE_CASE, FIGURE_CONTROLLER, "tracking_std_rad_s", "obs8000")
+    noisy0 = _metric(data, NOISE_CASE, FIGURE_CONTROLLER, "tracking_std_rad_s")
+    cfg = data.cfgs.get(LOAD_CASE)
+    if None in (base, fast_obs, fast_cur, noisy, noisy0) or cfg is None or not base:
+        return []
+    return [f"At the default settings the observer's bandwidth is the largest share: doubling ω_o to 8000 rad/s "
+            f"takes the drop from {base:.3g} to {fast_obs:.3g} rad/s (×{fast_obs / base:.2f}) but raises the Case 6(4) "
+            f"tracking std from {noisy0:.3g} to {noisy:.3g} rad/s; doubling the current loop's bandwidth to 4000 rad/s "
+            f"gives ×{fast_cur / base:.2f}. The rest is the sampling and PWM delay (T_speed + T_s) and the voltage "
+            "headroom of §8.2, which no controller on this drive avoids.", ""]
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
