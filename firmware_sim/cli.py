@@ -27,7 +27,8 @@ def _bench_main(argv: list[str]) -> int:
         print(json.dumps(result.as_dict()))
     else:
         print(f"controller {result.controller} ({result.precision}), {result.simulated_s:g} s simulated at 10 kHz")
-        print(f"  real-time factor  {result.rtf:10.1f} x")
+        print(f"  real-time factor  {result.rtf:10.1f} x  (1 ms slices; {result.rtf_cpu:.1f} x of CPU time)")
+        print(f"  one call          {result.rtf_one_call:10.1f} x  (no slices: the compiled limit)")
         print(f"  ticks per second  {result.ticks_per_s:10.0f}")
         print(f"  tick time p50     {result.tick_us_p50:10.3f} µs")
         print(f"  tick time p99     {result.tick_us_p99:10.3f} µs  (of a 100 µs budget)")

@@ -16,7 +16,7 @@ from host.report import verdicts as vd
 from host.report.bounds import case_bounds
 from host.report.claims import ROWS
 from host.report.markdown import ReportData, SensitivityVariant, write_report
-from host.report.runner import RunOutput, RunSpec, run_all
+from host.report.runner import RunOutput, RunSpec, run_report
 from host.scenario import Scenario, load_scenario, scenario_paths
 from host.simulate import drive_cfg_for
 
@@ -133,9 +133,8 @@ def build_report(out_dir: Path, cases: Sequence[str] | None = None, controllers:
     ctrls = check_controllers(controllers)
     scenarios = select_scenarios(scenario_dir or default_scenario_dir(), cases)
     specs = make_specs(scenarios, ctrls)
-    outputs = run_all(specs, jobs=jobs, progress=progress)
+    outputs, figures = run_report(specs, out_dir, jobs=jobs, progress=progress)
     results = {(o.spec.case, o.spec.controller, o.spec.variant): o.metrics for o in outputs}
-    series = {(o.spec.case, o.spec.controller): o.series for o in outputs if o.series is not None}
     cfgs = {name: drive_cfg_for(sc) for name, sc in scenarios.items()}
     one_sided = {(ctrl, r.metric) for r in ROWS if r.metric for ctrl, _ in r.one_sided}
     bounds = {name: case_bounds(sc, cfgs[name], one_sided=one_sided) for name, sc in scenarios.items()}
@@ -143,7 +142,6 @@ def build_report(out_dir: Path, cases: Sequence[str] | None = None, controllers:
     load_rate = next((b.value for bs in bounds.values() for b in bs if b.key == "decel_rate"), None)
     verdicts = [*vd.table4_verdicts(), vd.reaching_verdict(load_rate), *vd.table_verdicts(scenarios, base, bounds)]
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = fg.draw_all(series, out_dir)
     data = ReportData(scenarios=scenarios, cfgs=cfgs, controllers=ctrls, results=results, bounds=bounds,
                       verdicts=verdicts, variants=SENSITIVITY, figures=figures, command=command, n_runs=len(outputs))
     report = write_report(data, out_dir / "report.md")
