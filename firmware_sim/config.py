@@ -114,6 +114,15 @@ class DriveCfg:
         return 1.0 / self.tick_hz
 
     @property
+    def plant_description(self) -> str:
+        """How the float64 plant is integrated, in words (for reports)."""
+        steps = f"{self.plant_substeps} step{'s' if self.plant_substeps > 1 else ''} per tick"
+        if self.plant_integrator == "rk4":
+            return f"float64 plant, RK4 with {steps}"
+        return (f"float64 plant, d-q currents solved exactly under the held voltage ({steps}, more where the "
+                "plant is stiff)")
+
+    @property
     def current_bandwidth(self) -> float:
         """Effective current-loop bandwidth (rad/s)."""
         return self.current_bandwidth_rad_s or 10.0 * self.speed_bandwidth_rad_s

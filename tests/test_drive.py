@@ -177,3 +177,30 @@ def test_scalar_reference_is_interpolated_per_tick_with_its_rate():
     d = Drive()
     d.enable()
     assert np.all(d.run(20, 7.0, log=True)[:, 1] == 7.0)  # a zero rate holds the scalar
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_direct_compiled_call_gives_the_dispatchers_ticks(precision):
+    """After its first call a drive calls the compiled tick directly; the ticks are the dispatcher's."""
+    from firmware_sim.mcu.tick import run_ticks
+
+    logs = []
+    for direct in (True, False):
+        d = Drive(cfg=DriveCfg(precision=precision))
+        if not direct:
+            d._run_ticks = run_ticks  # numba's dispatcher on every call
+        d.enable()
+        logs.append(np.concatenate([d.run(10, 150.0, 500.0, 0.5, log=True) for _ in range(30)]
+                                   + [d.run(20, np.full(20, 160.0), 0.0, np.zeros(20), log=True)]))
+        if direct:
+            assert d._run_ticks.direct
+    assert np.array_equal(logs[0], logs[1])
+
+
+def test_integer_and_numpy_scalar_inputs_are_numbers():
+    logs = []
+    for ref, rate, load in ((100, 0, 1), (100.0, 0.0, 1.0), (np.float32(100.0), np.int64(0), np.float64(1.0))):
+        d = Drive()
+        d.enable()
+        logs.append(d.run(30, ref, rate, load, log=True))
+    assert np.array_equal(logs[0], logs[1]) and np.array_equal(logs[0], logs[2])

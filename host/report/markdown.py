@@ -210,7 +210,7 @@ def deviations(data: ReportData) -> list[str]:
         f"{cfg.v_dc_v / math.sqrt(3):.1f} V), current limit {cfg.current_limit_a:g} A, "
         f"{cfg.adc_bits}-bit current ADC (±{cfg.adc_full_scale_a:g} A), "
         f"{'ideal speed/angle sensing' if cfg.encoder_counts == 0 else f'{cfg.encoder_counts}-count encoder'}, "
-        f"{cfg.precision} firmware, float64 plant with {cfg.plant_substeps} RK4 steps per tick; trips at "
+        f"{cfg.precision} firmware, {cfg.plant_description}; trips at "
         f"{cfg.overcurrent_trip_a:g} A and {cfg.overspeed_trip_rad_s:g} rad/s.",
         f"Motor: Table 2 (R = {m.R_s:g} Ω, L = {m.L:g} H, ψ_f = {m.psi_f:g} V·s, p = {m.n_p}, J = {m.J:g} kg·m², "
         f"B = {m.B:g} N·m·s/rad, K_t = 1.5 p ψ_f = {m.K_t:.4f} N·m/A); the firmware knows it exactly except where "
