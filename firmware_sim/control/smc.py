@@ -44,21 +44,31 @@ def switching_exponent(a, k, delta, nu):
 
 
 @jit
-def power_term(x, k, delta, nu, mu, beta1, beta2, b, dual_gain):
-    """P(x) = |x|^p · h(|x|) · tanh(μx), with P(0) = 0 (guards β2/|x|^b = inf at x = 0).
+def power_magnitude(a, k, delta, nu, beta1, beta2, b, dual_gain):
+    """|x|^p · h(|x|) for a = |x| > 0 (the magnitude of P(x) without its tanh(μx) sign factor).
 
-    With the dual gain, |x|^p·h = β1·|x|^(p+b) + β2·|x|^(p−b), bounded at 0 because b < 2k−1−δ.
+    With the dual gain, |x|^p·h = β1·|x|^(p+b) + β2·|x|^(p−b) = a^p (β1 a^b + β2 / a^b), bounded at 0
+    because b < 2k−1−δ. The powers are taken as exp(y·ln a): one logarithm for both, as an MCU's
+    firmware would write it instead of two powf calls.
     """
+    F = type(a)
+    p = switching_exponent(a, k, delta, nu)
+    log_a = np.log(a)
+    a_p = np.exp(p * log_a)
+    if dual_gain:
+        a_b = np.exp(b * log_a)
+        return a_p * (beta1 * a_b + beta2 / a_b)
+    return F(2.0) * a_p
+
+
+@jit
+def power_term(x, k, delta, nu, mu, beta1, beta2, b, dual_gain):
+    """P(x) = |x|^p · h(|x|) · tanh(μx), with P(0) = 0 (guards β2/|x|^b = inf at x = 0)."""
     F = type(x)
     a = abs(x)
     if a == F(0.0):
         return F(0.0)
-    p = switching_exponent(a, k, delta, nu)
-    if dual_gain:
-        magnitude = beta1 * a ** (p + b) + beta2 * a ** (p - b)
-    else:
-        magnitude = F(2.0) * a**p
-    return magnitude * np.tanh(mu * x)
+    return power_magnitude(a, k, delta, nu, beta1, beta2, b, dual_gain) * np.tanh(mu * x)
 
 
 @jit
@@ -74,8 +84,10 @@ def smc_speed_step(e, sigma_int, feedforward, c1, c2, c4, c5, eps, k, delta, nu,
     F = type(e)
     reach_e = c1 * e + c2 * power_term(e, k, delta, nu, mu, beta1, beta2, b, dual_gain)
     s = e + sigma_int
-    u = (feedforward + reach_e + c4 * s + c5 * power_term(s, k, delta, nu, mu, beta1, beta2, b, dual_gain)
-         + eps * np.tanh(mu * s))
+    tanh_s = np.tanh(mu * s)  # shared by P(s) and the ε term
+    a_s = abs(s)
+    p_s = power_magnitude(a_s, k, delta, nu, beta1, beta2, b, dual_gain) * tanh_s if a_s > F(0.0) else F(0.0)
+    u = feedforward + reach_e + c4 * s + c5 * p_s + eps * tanh_s
     i_ref = gain_to_current * u
     clipped = i_ref
     if clipped > i_max:
