@@ -1,6 +1,6 @@
 """Real-time factor of the offline drive: average vs switching inverter, DOB vs base law. Prints figures.
 
-10 simulated seconds at 200 rad/s with a 2 N·m load, best of 3 (the machine is shared: take the best).
+10 simulated seconds at 200 rad/s with a 2 N·m load, CPU time of this process, best of 3 (the machine is shared).
 Run: ``.venv/bin/python benchmarks/bench_observer_inverter.py``.
 """
 
@@ -24,9 +24,9 @@ def best_seconds(controller: str, settings: dict, ticks: int = 100_000, repeats:
         drive = Drive(cfg=DriveCfg(**settings), controller=controller)
         drive.enable()
         drive.run(100, 200.0)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         drive.run(ticks, 200.0, load_nm=2.0)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
