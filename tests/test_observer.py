@@ -105,7 +105,7 @@ def test_closed_loop_estimate_converges_to_a_load_step_within_its_time_constants
     d = _steady_drive(observer_bandwidth_rad_s=bandwidth)
     d.run(3000, 200.0)
     log = d.run(200, 200.0, load_nm=3.0, log=True)
-    est = log[:, COL("T_L_hat")]  # logged at the start of each tick: the estimate of the tick before
+    est = log[:, COL("T_L_hat")]  # row k: the estimate from the speed sampled at tick k (the load acts from row 0)
     k_band = int(np.ceil(5.83 / bandwidth / T_S)) + 1
     assert np.all(np.abs(est[k_band:] - 3.0) < 0.02 * 3.0)
     assert abs(est[int(0.5 / bandwidth / T_S)] - 3.0) > 0.2 * 3.0  # not faster than its bandwidth

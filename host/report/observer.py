@@ -207,8 +207,9 @@ def observer_section(data: ReportData, figure: Path | None, out_dir: Path) -> li
     if figure is not None:
         rel = figure.relative_to(out_dir) if figure.is_relative_to(out_dir) else figure
         lines += ["### 8.5 The estimate against the true load", "",
-                  f"T̂_L of `{FIGURE_CONTROLLER}` (as the firmware logs it, one tick late) and the plant's T_L "
-                  "(base load, sine, cogging).", "", f"![{figure.stem}]({rel.as_posix()})", ""]
+                  f"T̂_L of `{FIGURE_CONTROLLER}` (the firmware's estimate on each tick; it sees a load one tick "
+                  "after the load starts slowing the rotor) and the plant's T_L (base load, sine, cogging).", "",
+                  f"![{figure.stem}]({rel.as_posix()})", ""]
     return lines
 
 
