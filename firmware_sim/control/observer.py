@@ -4,7 +4,8 @@ The mechanical model of the firmware (Ĵ, B̂, K̂_t) with the load as an extra,
 
     Ĵ dω/dt = K̂_t i_q − B̂ ω − T_L,    dT_L/dt = 0
 
-discretised exactly over one speed-loop period T (i_q ramping linearly between two samples)::
+discretised over one speed-loop period T with the mean of the two current samples (exact for a
+held current, and for B̂ = 0 also for a current ramping linearly between the samples)::
 
     ω(k+1) = a·ω(k) + g·(K̂_t (i_q(k) + i_q(k+1))/2 − T_L),   a = exp(−B̂T/Ĵ),  g = (1 − a)/B̂ (T/Ĵ if B̂ = 0)
 
@@ -23,8 +24,9 @@ speed-sensor noise of std σ (sampled at f_s) reaches the rotor as about σ·sqr
 observer therefore trades bandwidth against the noise it sees, as a Kalman filter would: it keeps
 an exponential average (time constant ``NOISE_TIME_CONSTANT_S``) of the innovation's square, and
 while its RMS σ_ε exceeds the noise floor σ_0 the bandwidth is ω_o,max·σ_0/σ_ε (never below
-ω_o,max/``MIN_BANDWIDTH_RATIO``). σ_0 = 0 keeps the bandwidth fixed. Every bandwidth in (0, π/T)
-gives stable error dynamics, and the bandwidth moves slowly, so the adaptation cannot destabilise it.
+ω_o,max/``MIN_BANDWIDTH_RATIO``). σ_0 = 0 keeps the bandwidth fixed. Every ω_o > 0 puts the poles
+at 0 < p < 1 (stable error dynamics), and the bandwidth moves slowly (over ~20 ms), so the adaptation
+does not destabilise it.
 
 Saturation: it uses the *measured* i_q, not the reference i_q*: while the current limit or the
 inverter's voltage limit keeps i_q from following i_q*, the observer still sees the torque actually
