@@ -168,11 +168,10 @@ class Drive:
         (pp["cog_order_1"], pp["cog_amp_1"]), (pp["cog_order_2"], pp["cog_amp_2"]) = pairs
 
     def set_noise(self, noise: NoiseCfg) -> None:
-        """Set measurement noise; reseeds the drive's own random generator (firmware_sim.mcu.rng)."""
+        """Set measurement noise; reseeds the drive's own generator: the stream of np.random.default_rng(seed)."""
         ns = self._record["ns"]
         ns["speed_std"], ns["current_std"] = noise.speed_std, noise.current_std
         ns["rng"][0] = seed_state(noise.seed)
-        ns["has_spare"], ns["spare"] = 0, 0.0
         self._noise = noise
 
     def set_dc_link(self, v_dc: float) -> None:

@@ -204,3 +204,16 @@ def test_integer_and_numpy_scalar_inputs_are_numbers():
         d.enable()
         logs.append(d.run(30, ref, rate, load, log=True))
     assert np.array_equal(logs[0], logs[1]) and np.array_equal(logs[0], logs[2])
+
+
+def test_noise_is_numpys_default_rng_stream_drawn_inside_the_loop():
+    """Per tick one (speed, i_a, i_b) triple of np.random.default_rng(seed).standard_normal, as before the
+    generator moved into the compiled loop."""
+    from firmware_sim.drive import NoiseCfg
+
+    d = Drive()
+    d.set_noise(NoiseCfg(speed_std=1.2, current_std=0.1, seed=11))
+    d.enable()
+    log = np.concatenate([d.run(n, 100.0, log=True) for n in (3, 250, 747)])
+    draws = np.random.default_rng(11).standard_normal((1000, 3))
+    assert np.allclose(log[:, 3] - log[:, 2], 1.2 * draws[:, 0], rtol=0, atol=1e-9)

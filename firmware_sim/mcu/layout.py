@@ -88,10 +88,8 @@ def firmware_state_dtype(float_type: type[np.floating]) -> np.dtype:
 PLANT_PARAM_DTYPE = np.dtype([(n, np.float64) for n in PLANT_PARAM_FIELDS])
 PLANT_STATE_DTYPE = np.dtype([(n, np.float64) for n in PLANT_STATE_FIELDS])
 
-NOISE_DTYPE = np.dtype([("speed_std", np.float64), ("current_std", np.float64), ("spare", np.float64),
-                        ("has_spare", np.int64), ("rng", np.uint64, (4,))])
-"""Measurement noise: standard deviations (rad/s, A), the generator state (xoshiro256**) and the
-second normal of the last Box-Muller pair (see firmware_sim.mcu.rng)."""
+NOISE_DTYPE = np.dtype([("speed_std", np.float64), ("current_std", np.float64), ("rng", np.uint64, (4,))])
+"""Measurement noise: standard deviations (rad/s, A) and the PCG64 generator state (firmware_sim.mcu.rng)."""
 
 
 def drive_record_dtype(float_type: type[np.floating]) -> np.dtype:
