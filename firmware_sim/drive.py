@@ -14,7 +14,7 @@ from firmware_sim.config import DriveCfg
 from firmware_sim.control.presets import PiPars, speed_controller
 from firmware_sim.control.smc import SmcPars
 from firmware_sim.errors import ConfigError, SimulationDivergedError
-from firmware_sim.mcu.fastcall import CompiledCall
+from firmware_sim.mcu.fastcall import compiled_entry_point
 from firmware_sim.mcu.layout import (
     CTRL_PI,
     CTRL_SMC,
@@ -92,7 +92,7 @@ class Drive:
         self.plant_params = self._record["pp"]
         self.plant_state = self._record["ps"]
         self.set_noise(NoiseCfg())
-        self._run_ticks = CompiledCall(run_ticks)
+        self._run_ticks = self._first_run_ticks
         self._configure_firmware()
         self.set_controller(self.controller)
         self.set_plant_shift(PlantShift())
@@ -223,6 +223,13 @@ class Drive:
             raise SimulationDivergedError(
                 f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
         return out if log else None
+
+    def _first_run_ticks(self, *args: object) -> int:
+        """The first call goes through numba's dispatcher (compiling or loading the cache); later ones
+        call the compiled entry point for this drive's record directly (firmware_sim.mcu.fastcall)."""
+        done = run_ticks(*args)
+        self._run_ticks = compiled_entry_point(run_ticks, args) or run_ticks
+        return done
 
     def _input_table(self, n: int, omega_ref: float | np.ndarray, omega_ref_rate: float | np.ndarray,
                      load_nm: float | np.ndarray) -> np.ndarray:

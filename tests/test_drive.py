@@ -193,7 +193,7 @@ def test_direct_compiled_call_gives_the_dispatchers_ticks(precision):
         logs.append(np.concatenate([d.run(10, 150.0, 500.0, 0.5, log=True) for _ in range(30)]
                                    + [d.run(20, np.full(20, 160.0), 0.0, np.zeros(20), log=True)]))
         if direct:
-            assert d._run_ticks.direct
+            assert d._run_ticks is not run_ticks and d._run_ticks != d._first_run_ticks
     assert np.array_equal(logs[0], logs[1])
 
 

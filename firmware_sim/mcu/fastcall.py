@@ -6,6 +6,7 @@ a call, a tenth of the compiled time of a 1 ms slice (10 ticks). A drive calls i
 same argument types every time, so after the first call through the dispatcher the matching compiled
 entry point is looked up once and called directly. The caller guarantees the types stay the same (the
 same record dtype, Python floats or ints, float64 C-contiguous arrays of the same dimensions).
+The caller stores the entry point in an attribute and calls it, with no Python frame in between.
 """
 
 from __future__ import annotations
@@ -16,35 +17,12 @@ from typing import Any
 import numba
 
 
-class CompiledCall:
-    """A callable that runs ``kernel`` through its dispatcher once, then through the compiled entry point.
+def compiled_entry_point(kernel: Any, args: tuple[Any, ...]) -> Callable[..., Any] | None:
+    """The compiled entry point of ``kernel`` for these arguments' types (already compiled), or None.
 
-    Parameters
-    ----------
-    kernel : numba dispatcher
-        An ``@jit`` kernel.
+    None when the kernel has no overload for them or numba's internals hide it; the caller then keeps
+    calling the dispatcher.
     """
-
-    def __init__(self, kernel: Any) -> None:
-        self.kernel = kernel
-        self._call: Callable[..., Any] = self._first_call
-
-    def __call__(self, *args: Any) -> Any:
-        return self._call(*args)
-
-    @property
-    def direct(self) -> bool:
-        """True once calls bypass the dispatcher."""
-        return self._call is not self._first_call and self._call is not self.kernel
-
-    def _first_call(self, *args: Any) -> Any:
-        result = self.kernel(*args)
-        self._call = _entry_point(self.kernel, args) or self.kernel
-        return result
-
-
-def _entry_point(kernel: Any, args: tuple[Any, ...]) -> Callable[..., Any] | None:
-    """The compiled entry point of ``kernel`` for these arguments' types, or None if numba hides it."""
     try:
         sig = tuple(numba.typeof(a) for a in args)
         overload = kernel.overloads[sig]
