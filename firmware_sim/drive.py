@@ -15,7 +15,7 @@ from firmware_sim.control.observer import observer_gains
 from firmware_sim.control.presets import PiPars, speed_controller, split_observer
 from firmware_sim.control.smc import SmcPars
 from firmware_sim.errors import ConfigError, SimulationDivergedError
-from firmware_sim.mcu.fastcall import CompiledCall
+from firmware_sim.mcu.fastcall import compiled_entry_point
 from firmware_sim.mcu.layout import (
     CTRL_PI,
     CTRL_SMC,
@@ -93,7 +93,7 @@ class Drive:
         self.plant_params = self._record["pp"]
         self.plant_state = self._record["ps"]
         self.set_noise(NoiseCfg())
-        self._run_ticks = CompiledCall(run_ticks)
+        self._run_ticks = self._first_run_ticks
         self._configure_firmware()
         self.set_controller(self.controller)
         self.set_plant_shift(PlantShift())
@@ -181,11 +181,10 @@ class Drive:
         (pp["cog_order_1"], pp["cog_amp_1"]), (pp["cog_order_2"], pp["cog_amp_2"]) = pairs
 
     def set_noise(self, noise: NoiseCfg) -> None:
-        """Set measurement noise; reseeds the drive's own random generator (firmware_sim.mcu.rng)."""
+        """Set measurement noise; reseeds the drive's own generator: the stream of np.random.default_rng(seed)."""
         ns = self._record["ns"]
         ns["speed_std"], ns["current_std"] = noise.speed_std, noise.current_std
         ns["rng"][0] = seed_state(noise.seed)
-        ns["has_spare"], ns["spare"] = 0, 0.0
         self._noise = noise
 
     def set_dc_link(self, v_dc: float) -> None:
@@ -237,6 +236,13 @@ class Drive:
             raise SimulationDivergedError(
                 f"plant state is not finite after {self.time_s:.6f} s ({self.controller}); see the last log rows")
         return out if log else None
+
+    def _first_run_ticks(self, *args: object) -> int:
+        """The first call goes through numba's dispatcher (compiling or loading the cache); later ones
+        call the compiled entry point for this drive's record directly (firmware_sim.mcu.fastcall)."""
+        done = run_ticks(*args)
+        self._run_ticks = compiled_entry_point(run_ticks, args) or run_ticks
+        return done
 
     def _input_table(self, n: int, omega_ref: float | np.ndarray, omega_ref_rate: float | np.ndarray,
                      load_nm: float | np.ndarray) -> np.ndarray:
