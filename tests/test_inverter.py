@@ -66,10 +66,8 @@ def test_zero_dead_time_keeps_case2_step_metrics_within_1_percent_of_the_average
     sc = load_scenario("scenarios/case2_step.toml")
     avg = simulate(sc, "ptasmsc-v2").metrics
     sw = simulate(sc, "ptasmsc-v2", {"inverter": "switching"}).metrics
-    for key in ("rise_time_s", "settling_time_s", "iq_peak_a", "iae"):
-        assert sw[key] == pytest.approx(avg[key], rel=0.01), key
-    # the overshoot is a small number (0.64 % of the step): it agrees within 0.03 points (2.2 % of itself)
-    assert sw["overshoot_pct"] == pytest.approx(avg["overshoot_pct"], abs=0.03)
+    for key in ("overshoot_pct", "rise_time_s", "settling_time_s", "iq_peak_a", "iae"):
+        assert sw[key] == pytest.approx(avg[key], rel=0.01), key  # measured: overshoot −0.9 %, the rest <= 0.1 %
 
 
 def _iq_harmonic(log, order, omega):
