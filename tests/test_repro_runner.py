@@ -14,6 +14,7 @@ from host.report.runner import WORKER_START_S, _execute, choose_jobs
     (2, 0.0, 10.0, 2),     # an idle 2-core machine and enough work: both cores
     (2, 7.0, 10.0, 1),     # the cores are busy with other work: a second process only competes
     (2, 1.0, 10.0, 1),     # one core busy: this process takes the other
+    (2, 0.4, 10.0, 2),     # a light background load leaves most of the second core
     (8, 0.0, 1.0, 1),      # too little work to pay for a worker's start-up
     (8, 0.0, 2 * WORKER_START_S * 3, 4),
     (8, 0.0, 1000.0, 8),

@@ -149,8 +149,8 @@ def choose_jobs(work_s: float, cores: int | None = None, load: float | None = No
     """
     cores = usable_cores() if cores is None else cores
     load = os.getloadavg()[0] if load is None else load
-    idle = int(cores - load + 0.25)
-    extra = min(cores - 1, idle - 1, int(work_s / (2.0 * WORKER_START_S)))
+    spare_cores = int(cores - load - 0.5)  # idle cores besides the one this process takes, half a core counts
+    extra = min(cores - 1, spare_cores, int(work_s / (2.0 * WORKER_START_S)))
     return 1 + max(0, extra)
 
 
