@@ -37,7 +37,7 @@ def test_compiled_firmware_kernels_compute_in_float32():
     f = np.float32(1.0)
     pi.pi_output(f, f, f)
     pi.pi_integrate_back_calculation(f, f, f, f, f, f, f)
-    pi.speed_pi_step(f, f, f, f, f, f, True)
+    pi.speed_pi_step(f, f, f, f, f, f, True, f)
     sensors.adc_sample(f, f, f)
     kernels = [pi.pi_output, pi.pi_integrate_back_calculation, pi.speed_pi_step, sensors.adc_sample,
                transforms.park, smc.power_term]
@@ -177,3 +177,43 @@ def test_scalar_reference_is_interpolated_per_tick_with_its_rate():
     d = Drive()
     d.enable()
     assert np.all(d.run(20, 7.0, log=True)[:, 1] == 7.0)  # a zero rate holds the scalar
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_direct_compiled_call_gives_the_dispatchers_ticks(precision):
+    """After its first call a drive calls the compiled tick directly; the ticks are the dispatcher's."""
+    from firmware_sim.mcu.tick import run_ticks
+
+    logs = []
+    for direct in (True, False):
+        d = Drive(cfg=DriveCfg(precision=precision))
+        if not direct:
+            d._run_ticks = run_ticks  # numba's dispatcher on every call
+        d.enable()
+        logs.append(np.concatenate([d.run(10, 150.0, 500.0, 0.5, log=True) for _ in range(30)]
+                                   + [d.run(20, np.full(20, 160.0), 0.0, np.zeros(20), log=True)]))
+        if direct:
+            assert d._run_ticks is not run_ticks and d._run_ticks != d._first_run_ticks
+    assert np.array_equal(logs[0], logs[1])
+
+
+def test_integer_and_numpy_scalar_inputs_are_numbers():
+    logs = []
+    for ref, rate, load in ((100, 0, 1), (100.0, 0.0, 1.0), (np.float32(100.0), np.int64(0), np.float64(1.0))):
+        d = Drive()
+        d.enable()
+        logs.append(d.run(30, ref, rate, load, log=True))
+    assert np.array_equal(logs[0], logs[1]) and np.array_equal(logs[0], logs[2])
+
+
+def test_noise_is_numpys_default_rng_stream_drawn_inside_the_loop():
+    """Per tick one (speed, i_a, i_b) triple of np.random.default_rng(seed).standard_normal, as before the
+    generator moved into the compiled loop."""
+    from firmware_sim.drive import NoiseCfg
+
+    d = Drive()
+    d.set_noise(NoiseCfg(speed_std=1.2, current_std=0.1, seed=11))
+    d.enable()
+    log = np.concatenate([d.run(n, 100.0, log=True) for n in (3, 250, 747)])
+    draws = np.random.default_rng(11).standard_normal((1000, 3))
+    assert np.allclose(log[:, 3] - log[:, 2], 1.2 * draws[:, 0], rtol=0, atol=1e-9)

@@ -16,7 +16,7 @@ from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import BENCH_BASE, Codec, frame_id_for, load_bench_db, load_drive_db
 from firmware_sim.can_node.e2e import e2e_p01_crc
 from firmware_sim.can_node.node import NodeCfg
-from firmware_sim.config import DriveCfg
+from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
 from firmware_sim.mcu import layout
 
 S = State
@@ -138,7 +138,8 @@ def test_after_the_watchdog_trips_the_drive_ramps_down_and_opens_the_bridge(node
     assert abs(speeds[-1]) < rig.node.cfg.stop_speed_rad_s
     t_stop = rig.named("Heartbeat", since)[-1].t - t_trip
     dwell = rig.node.cfg.quick_stop_dwell_s
-    assert SPEED / decel + dwell <= t_stop <= SPEED / decel + dwell + 0.030
+    # frame times: the lower bound may come out a rounding below (0.05 as 0.0499…)
+    assert SPEED / decel + dwell - 1e-9 <= t_stop <= SPEED / decel + dwell + 0.030
     # a coasting motor would still turn at SPEED * exp(-t B/J) = 84 rad/s after 60 ms
     rig.step(100)
     assert abs(rig.speed()) < 2.0 and rig.node.state == S.FAULT
@@ -169,8 +170,12 @@ def _dc_under(rig):
     rig.drive.set_dc_link(100.0)
 
 
+RK4_PLANT = dict(plant_integrator="rk4", plant_substeps=4)
+"""A plant that can blow up: the exact integrator sub-steps a stiff plant and stays finite, RK4 × 4 does not."""
+
+
 def _diverge(rig):
-    # the bench's inductance and inertia factors at their DBC minimum: the plant's RK4 blows up
+    # the bench's inductance and inertia factors at their DBC minimum: the plant's RK4 × 4 blows up
     rig.send("BenchPlantShift", RsFactor=0.01, LFactor=0.01, PsiFactor=2.55, JFactor=0.01, BFactor=0.0)
 
 
@@ -184,7 +189,7 @@ FAULT_CASES = {
     "OverSpeed": (dict(overspeed_trip_rad_s=50.0), _over_speed, None, 30.0),
     "DcLinkOverVoltage": ({}, _dc_over, lambda rig: rig.drive.set_dc_link(400.0), SPEED),
     "DcLinkUnderVoltage": ({}, _dc_under, lambda rig: rig.drive.set_dc_link(400.0), SPEED),
-    "PlantDiverged": ({}, _diverge, _nominal_plant, SPEED),
+    "PlantDiverged": (RK4_PLANT, _diverge, _nominal_plant, SPEED),
 }
 
 
@@ -227,7 +232,7 @@ def test_each_fault_is_reported_and_fault_reset_recovers(node_rig, fault):
 def test_drive_time_stays_on_the_slice_grid_when_the_plant_diverges(node_rig):
     """Every slice advances exactly slice_ticks ticks, also the one in which the plant blows up: the
     lockstep host counts drive time in slices and the drive reports it in BenchSyncDone/TelemetryTime."""
-    rig = running(node_rig)
+    rig = running(node_rig, drive_cfg=DriveCfg(**RK4_PLANT))
     ticks_before = rig.drive.ticks
     _diverge(rig)
     rig.step(20)
@@ -334,7 +339,7 @@ def _outside_dbc(rig):
 
 
 def _controller_outside_dbc(rig):
-    return rig.raw_protected("ControllerSelect", Controller=7, GainSource=0)
+    return rig.raw_protected("ControllerSelect", Controller=len(CONTROLLER_NAMES), GainSource=0)  # one past the table
 
 
 def _param_op_outside_dbc(rig):

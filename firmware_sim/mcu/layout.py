@@ -38,8 +38,14 @@ _FW_PARAM_FLOATS = (
     "adc_fs",           # ADC range ±(A)
     "oc_trip", "os_trip", "vdc_max", "vdc_min",
     "delay_comp",       # ticks of angle advance in the inverse Park (1.5 for one-tick delay + ZOH)
+    "obs_a", "obs_g", "obs_m1", "obs_m2",  # load-torque observer (control/observer.py)
+    "obs_log_p", "obs_noise_gain", "obs_noise_floor",  # its bandwidth adaptation
+    "obs_lead",         # current-loop lag compensation τ_c/T_speed (1)
+    "K_t_hat",          # K̂_t (N·m/A), the observer's torque model
+    "inv_J_hat",        # 1/Ĵ (1/(kg·m²)), T̂_L into the SMC feed-forward
 )
-_FW_PARAM_INTS = ("speed_divider", "ctrl_kind", "pi_anti_windup", "dual_gain", "n_p", "enc_counts")
+_FW_PARAM_INTS = ("speed_divider", "ctrl_kind", "pi_anti_windup", "dual_gain", "n_p", "enc_counts",
+                  "dob")  # dob: 1 = feed the observer's T̂_L forward (the *-dob controllers)
 
 _FW_STATE_FLOATS = (
     "theta_e", "omega",          # measured electrical angle (rad), mechanical speed (rad/s)
@@ -51,17 +57,30 @@ _FW_STATE_FLOATS = (
     "speed_int",                 # PI integrator (A) or the s-integral of the SMC (rad/s)
     "s",                         # sliding variable (rad/s), for logs
     "omega_ref",                 # latched speed reference (rad/s)
+    "omega_hat", "T_hat",        # load-torque observer: estimated speed (rad/s) and T_L (N·m)
+    "i_q_obs",                   # the i_q (A) the observer saw on its last period
+    "obs_var",                   # mean square of its innovation ((rad/s)²)
 )
 _FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault")
 
 PLANT_PARAM_FIELDS = (
     "R_s", "L", "psi_f", "n_p", "J", "B", "v_dc", "load_base", "sine_amp", "sine_freq", "sine_t0",
     "cog_order_1", "cog_amp_1", "cog_order_2", "cog_amp_2", "substeps", "T_s",
+    "inverter", "dead_time", "device_drop",  # plant/inverter.py: model index, t_d (s), V_f (V)
+    "integrator",       # PLANT_EXACT or PLANT_RK4
 )
+
+PLANT_EXACT = 0
+"""Plant integrator: exact solution of the electrical d-q dynamics under the held voltage (ω frozen at a
+predicted mid-step value), trapezoidal mechanical step with exact viscous decay."""
+PLANT_RK4 = 1
+"""Plant integrator: classical RK4 on the full state (the reference)."""
+PLANT_INTEGRATORS: dict[str, int] = {"exact": PLANT_EXACT, "rk4": PLANT_RK4}
+"""Names of the plant integrators (DriveCfg.plant_integrator) and their codes."""
 PLANT_STATE_FIELDS = ("t", "i_d", "i_q", "omega", "theta_m", "v_alpha", "v_beta", "pwm_on", "T_e", "T_L")
 
 LOG_COLUMNS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
-               "s")
+               "s", "T_L_hat")
 """Columns of a tick log (SI units): one row per tick, sampled at the start of the tick."""
 
 
@@ -78,3 +97,21 @@ def firmware_state_dtype(float_type: type[np.floating]) -> np.dtype:
 
 PLANT_PARAM_DTYPE = np.dtype([(n, np.float64) for n in PLANT_PARAM_FIELDS])
 PLANT_STATE_DTYPE = np.dtype([(n, np.float64) for n in PLANT_STATE_FIELDS])
+
+NOISE_DTYPE = np.dtype([("speed_std", np.float64), ("current_std", np.float64), ("rng", np.uint64, (4,))])
+"""Measurement noise: standard deviations (rad/s, A) and the PCG64 generator state (firmware_sim.mcu.rng)."""
+
+
+def drive_record_dtype(float_type: type[np.floating]) -> np.dtype:
+    """One record holding everything the compiled tick works on, as nested records.
+
+    ``fp``/``fs``: firmware parameters and state (firmware precision), ``pp``/``ps``: plant parameters
+    and state (float64), ``ns``: measurement noise. One argument per compiled call instead of five
+    keeps numba's dispatch cheap; ``Drive`` exposes each part as a view (``drive.fw_state`` ...).
+    """
+    return np.dtype([("fp", firmware_param_dtype(float_type)), ("fs", firmware_state_dtype(float_type)),
+                     ("pp", PLANT_PARAM_DTYPE), ("ps", PLANT_STATE_DTYPE), ("ns", NOISE_DTYPE)])
+
+
+INPUT_COLUMNS = ("omega_ref", "omega_ref_rate", "load")
+"""Columns of a per-tick input table (rad/s, rad/s², N·m)."""
