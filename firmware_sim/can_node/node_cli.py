@@ -1,4 +1,8 @@
-"""``pmsm-drive --interface I --channel C [--node-id N] [--pacing realtime|lockstep]``: the drive process."""
+"""``pmsm-drive --interface I --channel C [--node-id N] [--pacing realtime|lockstep]``: the drive process.
+
+``--interface slcan-pty [--pty-link PATH]`` puts the drive behind an emulated USB-CAN adapter instead: a
+pseudo-terminal speaking SLCAN (docs/slcan.md); its path is the one line on stdout, ``slcan-pty: PATH``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,9 @@ import argparse
 import signal
 import sys
 import threading
+import time
 from dataclasses import replace
+from pathlib import Path
 
 from firmware_sim.can_node.bus_options import add_bus_options, open_bus
 from firmware_sim.can_node.node import DriveNode, NodeCfg
@@ -15,6 +21,9 @@ from firmware_sim.cli_options import add_set_option
 from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
 from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError
+from firmware_sim.slcan import BITRATES, PTY_LINE_PREFIX, open_adapter_bus
+
+SLCAN_PTY = "slcan-pty"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,9 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="The emulated PMSM drive as a CAN node (any python-can interface). "
         "`pmsm-drive bench` measures the compiled tick instead.")
     p.add_argument("--interface", "-i", required=True, help="python-can interface: socketcan, virtual, "
-                   "udp_multicast, slcan, ...")
-    p.add_argument("--channel", "-c", required=True, help="channel, e.g. vcan0")
+                   "udp_multicast, slcan, ...; or slcan-pty: serve an emulated SLCAN adapter on a new pty")
+    p.add_argument("--channel", "-c", default=None, help="channel, e.g. vcan0 (none with slcan-pty)")
     add_bus_options(p)
+    p.add_argument("--pty-link", type=Path, default=None,
+                   help="slcan-pty: also make a symlink to the pty at this path (removed on exit)")
     p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
     p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
     p.add_argument("--time-scale", type=float, default=1.0,
@@ -48,7 +59,17 @@ def node_main(argv: list[str]) -> int:
         node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
     except (ConfigError, TypeError) as exc:
         parser.error(str(exc))
-    bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
+    adapter = None
+    if args.interface == SLCAN_PTY:
+        if args.channel is not None or args.bus_option:
+            parser.error("--interface slcan-pty takes no --channel or --bus-option: the pty is the channel")
+        if args.bitrate is not None and args.bitrate not in BITRATES.values():
+            parser.error(f"--bitrate for slcan-pty must be one of {sorted(BITRATES.values())}")
+        bus, adapter = open_adapter_bus(args.pty_link, args.bitrate or 1_000_000)
+    else:
+        if args.channel is None or args.pty_link is not None:
+            parser.error("--channel is required (and --pty-link is only for --interface slcan-pty)")
+        bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -58,9 +79,16 @@ def node_main(argv: list[str]) -> int:
         timer.start()
     try:
         node = DriveNode(bus, Drive(cfg=cfg, controller=args.controller), node_cfg)
-        print(f"pmsm-drive: node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",
+        channel = adapter.path if adapter is not None else args.channel
+        print(f"pmsm-drive: node {args.node_id} on {args.interface}:{channel}, {args.pacing} pacing",
               file=sys.stderr, flush=True)
+        if adapter is not None:  # once the node is ready: a client may start the moment it reads this
+            print(f"{PTY_LINE_PREFIX}{adapter.path}", flush=True)
         serve(node, PacingCfg(mode=args.pacing, time_scale=args.time_scale), stop)
     finally:
+        if adapter is not None:
+            time.sleep(0.05)  # let the adapter pass on the drive's last heartbeat
+            adapter.close()
+            print(f"pmsm-drive: slcan-pty adapter counters {adapter.engine.counters.as_dict()}", file=sys.stderr)
         bus.shutdown()
     return 0
