@@ -80,10 +80,10 @@ def drive_behind_adapter(link: Path, *extra: str) -> Iterator[DriveProc]:
 
 def run_case2(out: Path, *bus_args: str) -> dict:
     """``pmsm-host run case2_step ... --json`` in this process → its JSON payload."""
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+    buf, errors = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(errors):
         rc = host_main(["run", str(CASE2), "--out", str(out), "--json", *bus_args])
-    assert rc == 0
+    assert rc == 0, errors.getvalue()[-3000:]
     return json.loads(buf.getvalue().strip().splitlines()[-1])
 
 
@@ -138,8 +138,10 @@ def test_pmsm_drive_slcan_pty_prints_one_stable_line_and_cleans_its_link_up(tmp_
 @pytest.mark.parametrize(("args", "rc", "message"), [
     (["--interface", "slcan-pty", "--channel", "vcan0"], 2, "takes no --channel"),
     (["--interface", "slcan-pty", "--bitrate", "83300"], 2, "--bitrate for slcan-pty"),
+    (["--interface", "slcan-pty", "--pty-line-rate", "0"], 2, "--pty-line-rate must be > 0"),
+    (["--interface", "virtual", "--channel", "x", "--pty-line-rate", "9600"], 2, "only for --interface slcan-pty"),
     (["--interface", "virtual"], 2, "--channel is required"),
-    (["--interface", "virtual", "--channel", "x", "--pty-link", "/tmp/x"], 2, "--pty-link is only"),
+    (["--interface", "virtual", "--channel", "x", "--pty-link", "/tmp/x"], 2, "--pty-link, --pty-line-rate are only"),
 ])
 def test_pmsm_drive_slcan_pty_usage_errors(args, rc, message):
     proc = subprocess.run([str(PMSM_DRIVE), *args], capture_output=True, text=True, timeout=60, check=False)
@@ -198,3 +200,29 @@ def test_pmsm_drive_on_an_slcan_adapter_runs_the_scenario(tmp_path, embedded):
         assert rc == 0 and "Traceback" not in err
         assert adapter.engine.counters.bad_input == 0 and adapter.engine.counters.overruns == 0
     assert_same_run(tmp_path / "out" / "run.log", embedded["log"])
+
+
+def test_realtime_run_over_the_emulated_adapter(tmp_path, embedded):
+    """Real time: the drive paces itself by the wall clock; the run completes and steps like the embedded one.
+
+    The default telemetry (3220 frames/s) keeps python-can's slcan client, which reads the port a byte
+    per system call, near a full core busy; on a loaded machine its setpoints then leave late, so the
+    watchdog is 500 ms here (docs/slcan.md: lower the telemetry rates for real-time runs over SLCAN).
+    """
+    link = tmp_path / "ttyDRIVE"
+    drive = DriveProc("--interface", "slcan-pty", "--pty-link", str(link), "--pacing", "realtime",
+                      "--watchdog-ms", "500")
+    try:
+        assert PTY_LINE.match(drive.first_line())
+        payload = run_case2(tmp_path / "out", "--interface", "slcan", "--channel", str(link),
+                            "--bus-option", "sleep_after_open=0", "--pacing", "realtime")
+    finally:
+        rc, _, err = drive.stop()
+    assert rc == 0 and "Traceback" not in err
+    meta = json.loads((tmp_path / "out" / "run.log.meta.json").read_text())
+    assert meta["complete"] and meta["pacing"] == "realtime"
+    _, undecodable = repeated(tmp_path / "out" / "run.log")
+    assert undecodable == 0
+    emb = embedded["payload"]["metrics"]
+    assert payload["metrics"]["iq_peak_a"] == pytest.approx(emb["iq_peak_a"], abs=0.5)
+    assert payload["metrics"]["rise_time_s"] == pytest.approx(emb["rise_time_s"], abs=2e-3)

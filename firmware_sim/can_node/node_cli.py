@@ -37,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_bus_options(p)
     p.add_argument("--pty-link", type=Path, default=None,
                    help="slcan-pty: also make a symlink to the pty at this path (removed on exit)")
+    p.add_argument("--pty-line-rate", type=int, default=None, metavar="BAUD",
+                   help="slcan-pty: pace the adapter's output to this UART rate, as a real serial adapter")
     p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
     p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
     p.add_argument("--time-scale", type=float, default=1.0,
@@ -65,10 +67,12 @@ def node_main(argv: list[str]) -> int:
             parser.error("--interface slcan-pty takes no --channel or --bus-option: the pty is the channel")
         if args.bitrate is not None and args.bitrate not in BITRATES.values():
             parser.error(f"--bitrate for slcan-pty must be one of {sorted(BITRATES.values())}")
-        bus, adapter = open_adapter_bus(args.pty_link, args.bitrate or 1_000_000)
+        if args.pty_line_rate is not None and args.pty_line_rate <= 0:
+            parser.error(f"--pty-line-rate must be > 0 baud, got {args.pty_line_rate}")
+        bus, adapter = open_adapter_bus(args.pty_link, args.bitrate or 1_000_000, args.pty_line_rate)
     else:
-        if args.channel is None or args.pty_link is not None:
-            parser.error("--channel is required (and --pty-link is only for --interface slcan-pty)")
+        if args.channel is None or args.pty_link is not None or args.pty_line_rate is not None:
+            parser.error("--channel is required (and --pty-link, --pty-line-rate are only for --interface slcan-pty)")
         bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
