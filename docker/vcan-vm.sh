@@ -2,7 +2,10 @@
 # docker/vcan-vm.sh COMMAND [ARG...]
 #
 # Run COMMAND inside a throw-away qemu VM whose kernel has SocketCAN, with a
-# virtual CAN interface vcan0 up, and exit with COMMAND's exit status.
+# virtual CAN interface vcan0 up, and exit with COMMAND's exit status.  The
+# kernel's slcan driver is loaded too (when the kernel has it), so can-utils'
+# slcand can attach a serial SLCAN adapter (e.g. a pty) as slcan0, and devpts
+# is mounted, so slcanpty / pmsm-drive --interface slcan-pty can make ptys.
 #
 # Why: the kernel of some CI/dev machines has no SocketCAN (`ip link add dev
 # vcan0 type vcan` fails and there is no modprobe).  The VM boots a stock Debian
@@ -59,7 +62,8 @@ readonly ME="vcan-vm"
 readonly WANT_MODULES=(virtio virtio_ring virtio_pci_legacy_dev virtio_pci_modern_dev virtio_pci
                        netfs fscache 9pnet 9pnet_virtio 9p
                        can can-raw can-bcm can-dev vcan
-                       vxcan can-gw)   # the last two: optional, for vxcan/cangw setups
+                       vxcan can-gw    # optional, for vxcan/cangw setups
+                       slcan)          # optional: the serial-line CAN driver (N_SLCAN), for slcand
 readonly TAG="hostroot"            # virtio-9p mount tag of the host's /
 readonly INIT_VERSION="1"          # bump when the guest init's contract changes
 
