@@ -162,7 +162,9 @@ def test_slcand_attaches_the_emulated_adapter_as_a_kernel_can_interface(registry
             subprocess.run(["cansend", SLCAN_IF, host.cansend_text(req)], check=True, timeout=60)
             resp = codec.frame_id("ParamResponse")
             answer = cap.wait_for(lambda f: f.can_id == resp, 30 * SLOW)
-            assert codec.decode(can.Message(arbitration_id=resp, data=answer.data), e2e=False).signals["Value"] == NODE
+            value = codec.decode(can.Message(arbitration_id=resp, data=answer.data, is_extended_id=resp > 0x7FF),
+                                 e2e=False).signals["Value"]
+            assert value == NODE
             for seq in range(3):
                 sync = host.encode("BenchSync", Ticks=10, Sequence=seq)
                 subprocess.run(["cansend", SLCAN_IF, host.cansend_text(sync)], check=True, timeout=60)
