@@ -1,7 +1,9 @@
 """An emulated USB-CAN adapter: the SLCAN protocol engine on a pseudo-terminal, bridged to a python-can bus.
 
 The client (python-can's ``slcan`` interface, ``slcand``, a terminal) opens the pty's slave side as it
-would open ``/dev/ttyACM0``; the adapter holds the master side. Three threads move the data:
+would open ``/dev/ttyACM0``, typically with pyserial; the adapter holds the master side, which is a
+plain file descriptor (``os.openpty``; pyserial opens ports, it has no master side). Three threads move
+the data:
 
 - serial → engine: bytes the client writes are fed to :class:`~firmware_sim.slcan.protocol.SlcanEngine`;
   the frames it accepts go to the bus, its replies back to the client;
