@@ -278,3 +278,24 @@ def test_junk_on_the_line_does_not_stop_the_drive_and_the_next_request_is_answer
         node_bus.shutdown()
     c = adapter.engine.counters
     assert c.overlong >= 1 and c.non_ascii >= 1 and c.bad_input > 10
+
+
+def test_remote_requests_reach_the_drive_which_counts_them_as_it_counts_any_remote_frame():
+    """``r``/``R`` lines become remote frames on the bus; the drive refuses them in its error counters."""
+    node_bus, adapter = open_adapter_bus()
+    codec = Codec(1)
+    node = DriveNode(node_bus, Drive(), NodeCfg())
+    try:
+        before = sum(node.rx_errors.values())
+        with port(adapter.path) as ser:
+            assert ask(ser, b"O") == b"\r"
+            command = codec.frame_id("Command")
+            assert ask(ser, b"r%03X8" % command) == b"z\r"
+            got = node_bus.recv(TIMEOUT_S)
+            assert got is not None and got.is_remote_frame and got.arbitration_id == command and got.dlc == 8
+            assert node.receive(got) is None
+        assert sum(node.rx_errors.values()) == before + 1
+        assert adapter.engine.counters.remote_to_bus == 1
+    finally:
+        adapter.close()
+        node_bus.shutdown()
