@@ -1,13 +1,13 @@
 """Serial throughput of the emulated SLCAN adapter, against what the drive's telemetry needs.
 
-    python benchmarks/slcan_throughput.py [--frames 20000] [--seconds 1] [--set-period NAME=MS ...] [--json]
+    python benchmarks/slcan_throughput.py [--frames 20000] [--seconds 1] [--set-period MESSAGE=MS ...] [--json]
 
 Prints figures; it is not a test and checks nothing.
 
 1. **Demand**: a drive node is stepped for ``--seconds`` of drive time (bridge on, 200 rad/s) on a
    private virtual bus; every frame it sends is counted, with the characters of its SLCAN line.
-   ``--set-period NAME=MS`` first writes a telemetry-period parameter over CAN (ParamRequest),
-   as a host would, to show the lowered demand (needs the telemetry-period parameters).
+   ``--set-period MESSAGE=MS`` (e.g. ``TelemetrySpeed=10``) first writes that message's period
+   parameter over CAN (ParamRequest, Op 2), as a host would, to show the lowered demand.
 2. **Capacity at UART rates** (computed): frames/s of the demand's mean line length at common rates.
 3. **Capacity of the emulated adapter** (measured): ``--frames`` 8-byte standard frames are put on the
    adapter's bus at once; the time until a client has read all of them:
@@ -27,7 +27,7 @@ import can
 import serial
 
 from firmware_sim.can_node.database import Codec
-from firmware_sim.can_node.node import DriveNode, NodeCfg
+from firmware_sim.can_node.node import TELEMETRY_PERIOD_PARAMS, DriveNode, NodeCfg
 from firmware_sim.drive import Drive
 from firmware_sim.slcan import SlcanPtyAdapter
 from firmware_sim.slcan.throughput import line_capacity_frames_per_s, serial_demand
@@ -52,13 +52,10 @@ def measure_demand(seconds: float, periods: dict[str, float]) -> dict:
     node = DriveNode(can.Bus(interface="virtual", channel=channel), Drive(), NodeCfg())
     codec = Codec(1)
     try:
-        from firmware_sim.can_node import params
-
-        by_key = {p.key: p for p in params.PARAMETERS}
-        for key, value in periods.items():
-            if key not in by_key:
-                raise SystemExit(f"no parameter {key!r}; parameters: {', '.join(sorted(by_key))}")
-            host.send(codec.encode("ParamRequest", Op=2, Index=by_key[key].index, Value=value))
+        for name, value in periods.items():
+            if name not in TELEMETRY_PERIOD_PARAMS:
+                raise SystemExit(f"no period parameter for {name!r}; messages: {', '.join(TELEMETRY_PERIOD_PARAMS)}")
+            host.send(codec.encode("ParamRequest", Op=2, Index=TELEMETRY_PERIOD_PARAMS[name], Value=value))
         _enable(node, host, codec)
         while host.recv(0.0) is not None:
             pass
@@ -150,15 +147,15 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=20_000)
     p.add_argument("--seconds", type=float, default=1.0, help="drive seconds of telemetry for the demand")
-    p.add_argument("--set-period", action="append", default=[], metavar="NAME=MS",
-                   help="write this telemetry-period parameter first (repeatable)")
+    p.add_argument("--set-period", action="append", default=[], metavar="MESSAGE=MS",
+                   help="write this message's telemetry period first, e.g. TelemetrySpeed=10 (repeatable)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     periods = {}
     for item in args.set_period:
         key, sep, value = item.partition("=")
         if not sep:
-            p.error(f"--set-period wants NAME=MS, got {item!r}")
+            p.error(f"--set-period wants MESSAGE=MS, got {item!r}")
         periods[key] = float(value)
     demand = measure_demand(args.seconds, periods)
     uart = {b: line_capacity_frames_per_s(b, demand["chars_per_frame"]) for b in UART_RATES}
