@@ -242,7 +242,10 @@ def test_python_can_at_another_bit_rate_sees_nothing():
 
 # --- bad input while a drive runs behind the adapter ------------------------------------------------
 def test_junk_on_the_line_does_not_stop_the_drive_and_the_next_request_is_answered():
-    """A stepped drive node behind the adapter; junk, overlong and cut lines on the serial side."""
+    """A stepped drive node behind the adapter; junk, an overlong line and a cut line, then a new client.
+
+    The new client's first frame (after re-setting the state the junk may have changed) is answered.
+    """
     node_bus, adapter = open_adapter_bus()
     codec = Codec(1)
     node = DriveNode(node_bus, Drive(), NodeCfg())
@@ -252,10 +255,11 @@ def test_junk_on_the_line_does_not_stop_the_drive_and_the_next_request_is_answer
             assert ask(ser, b"O") == b"\r"
             ser.write(bytes(rng.randrange(256) for _ in range(5000)))
             ser.write(b"\rT" + b"0" * 500 + b"\r")
-            ser.write(b"\r")
+            ser.write(b"\rt0018AABB")  # and the client goes away in the middle of a line
             ser.flush()
-        with port(adapter.path) as ser:  # a fresh client: the adapter is still up
-            wait_for(lambda: adapter.engine.counters.bad_input > 10)
+            wait_for(lambda: adapter.engine.line_pending and adapter.engine.counters.overlong == 1)
+        with port(adapter.path) as ser:  # a fresh client at once: the adapter is still up
+            wait_for(lambda: adapter.engine.counters.cut_lines == 1)  # and knows the cut line was not its
             ser.write(b"C\rZ0\rS8\rO\r")  # whatever state the junk left (it holds C, L, Z1 ... at times)
             req = codec.encode("ParamRequest", Op=1, Index=0x0013, Value=0.0)  # read the node id
             ser.write(encode_frame(req))
@@ -277,7 +281,7 @@ def test_junk_on_the_line_does_not_stop_the_drive_and_the_next_request_is_answer
         adapter.close()
         node_bus.shutdown()
     c = adapter.engine.counters
-    assert c.overlong >= 1 and c.non_ascii >= 1 and c.bad_input > 10
+    assert c.overlong >= 1 and c.non_ascii >= 1 and c.bad_input > 10 and c.cut_lines == 1
 
 
 def test_remote_requests_reach_the_drive_which_counts_them_as_it_counts_any_remote_frame():

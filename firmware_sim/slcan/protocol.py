@@ -251,8 +251,13 @@ class SlcanEngine:
                     self._line.append(byte)
         return bytes(replies), frames
 
+    @property
+    def line_pending(self) -> bool:
+        """Whether part of a line (no CR yet) has been received."""
+        return bool(self._line) or self._bad is not None
+
     def hang_up(self) -> None:
-        """The client closed the serial port: a line it left unfinished is dropped, not joined to the next."""
+        """The client closed (or a new client opened) the port: an unfinished line is dropped, not joined."""
         if self._line or self._bad is not None:
             self.counters.cut_lines += 1
         self._line.clear()

@@ -13,16 +13,21 @@ the data:
 The adapter knows nothing of the drive: it only moves CAN frames. The adapter keeps its state when the
 client closes the port (like a USB adapter that stays powered): the channel stays open, and frames
 that arrive while no client has the port open are lost and reported as overruns (``F``). A client
-that closes the port in the middle of a line leaves no half line behind for the next one.
+that closes the port in the middle of a line leaves no half line behind for the next one: the adapter
+sees the hang-up (the master polls POLLHUP while no client has the slave open) or, when the next
+client opens the port before that is seen, its open (the master is in packet mode, ``TIOCPKT``:
+pyserial's open flushes the port's input, which the master reads as a ``TIOCPKT_FLUSHREAD`` packet).
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import queue
 import select
+import struct
 import termios
 import threading
 import time
@@ -37,6 +42,7 @@ from firmware_sim.slcan.protocol import SlcanEngine
 __all__ = ["PtyLinkError", "SlcanPtyAdapter"]
 
 _POLL_S = 0.05
+_TIOCPKT_FLUSHREAD = getattr(termios, "TIOCPKT_FLUSHREAD", 0x01)
 _BITS_PER_CHAR = 10
 """8N1: a start bit, 8 data bits and a stop bit per character on a UART line."""
 
@@ -90,6 +96,9 @@ class SlcanPtyAdapter:
         finally:
             os.close(slave)
         os.set_blocking(master, False)
+        self._packet_mode = hasattr(termios, "TIOCPKT")
+        if self._packet_mode:
+            fcntl.ioctl(master, termios.TIOCPKT, struct.pack("i", 1))
         self._master = master
         self._lock = threading.Lock()  # the engine is shared by the serial and bus threads
         self._out: queue.Queue[tuple[bytes, bool]] = queue.Queue(maxsize=rx_fifo_lines)
@@ -158,11 +167,11 @@ class SlcanPtyAdapter:
     # --- threads --------------------------------------------------------------------------------
     def _serial_loop(self) -> None:
         poller = select.poll()
-        poller.register(self._master, select.POLLIN)
+        poller.register(self._master, select.POLLIN | select.POLLPRI)
         while not self._stop.is_set():
             events = poller.poll(_POLL_S * 1000)
             mask = events[0][1] if events else 0
-            if mask & select.POLLIN:
+            if mask & (select.POLLIN | select.POLLPRI):
                 try:
                     data = os.read(self._master, 4096)
                 except BlockingIOError:
@@ -171,9 +180,15 @@ class SlcanPtyAdapter:
                     if exc.errno != errno.EIO:
                         raise
                     data = b""
+                if data and self._packet_mode:
+                    if data[0] & _TIOCPKT_FLUSHREAD:
+                        self._new_client()
+                    data = data[1:] if data[0] == 0 else b""  # a status packet carries no data
                 if data:
                     self._connected.set()
                     self._take(data)
+                    continue
+                if not mask & (select.POLLHUP | select.POLLERR):
                     continue
             if mask & (select.POLLHUP | select.POLLERR):
                 if self._connected.is_set():
@@ -192,6 +207,12 @@ class SlcanPtyAdapter:
                 self.bus_send_errors += 1
         if replies:
             self._put(replies, is_frame=False)
+
+    def _new_client(self) -> None:
+        """A client opened the port (its open flushed the port's input): a line left unfinished is not its."""
+        self._connected.set()
+        with self._lock:
+            self.engine.hang_up()
 
     def _hang_up(self) -> None:
         self._connected.clear()
