@@ -99,6 +99,6 @@ def node_main(argv: list[str]) -> int:
         if adapter is not None:
             time.sleep(0.05)  # let the adapter pass on the drive's last heartbeat
             adapter.close()
-            print(f"pmsm-drive: slcan-pty adapter counters {adapter.engine.counters.as_dict()}", file=sys.stderr)
+            print(f"pmsm-drive: slcan-pty adapter counters {adapter.counters()}", file=sys.stderr)
         bus.shutdown()
     return 0

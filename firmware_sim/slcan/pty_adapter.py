@@ -159,6 +159,11 @@ class SlcanPtyAdapter:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def counters(self) -> dict[str, int]:
+        """The engine's counters and the bus's refusals, by name."""
+        with self._lock:
+            return {**self.engine.counters.as_dict(), "bus_send_errors": self.bus_send_errors}
+
     @property
     def client_connected(self) -> bool:
         """Whether a client has the pty open (as far as the last poll saw)."""
