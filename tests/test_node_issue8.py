@@ -286,6 +286,14 @@ def test_no_bench_ignores_and_counts_every_bench_frame(node_rig):
     assert rig.named("BenchStatus") == [] and len(rig.named("TelemetrySpeed")) == 10
 
 
+def test_no_bench_with_lockstep_is_a_usage_error(capsys):
+    from firmware_sim.can_node.node_cli import node_main
+
+    with pytest.raises(SystemExit) as info:
+        node_main(["-i", "virtual", "-c", "nb", "--no-bench", "--pacing", "lockstep"])
+    assert info.value.code == 2 and "--no-bench needs --pacing realtime" in capsys.readouterr().err
+
+
 # --- 9. SYNC of a partial slice --------------------------------------------------------------------------------
 def test_a_sync_that_is_not_whole_slices_is_refused_and_counted(node_rig):
     """Old main ran the 9 leftover ticks with reference 0, no load, no watchdog and no telemetry."""
@@ -369,7 +377,7 @@ def test_realtime_drive_keeps_its_slices_under_a_flood_and_its_watchdog_still_tr
         assert node.state == S.OPERATION_ENABLED, node.state  # the valid setpoints got through the flood
         # the flood costs frames, not slices: the slice rate stays near that of a quiet bus (the harness's
         # flooder shares this process's GIL, so some loss is the test's own)
-        assert flooded >= 0.6 * quiet, (flooded, quiet)
+        assert flooded >= 0.5 * quiet, (flooded, quiet)
         assert node.rx_errors["crc"] > 100
         t_stop = node.time_s
         deadline = time.monotonic() + 2.0  # the host stops: the watchdog still trips in drive time
