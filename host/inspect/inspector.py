@@ -329,8 +329,6 @@ def inspect_log(path: str | Path, options: InspectOptions | None = None,
                         records.append((i, lambda t=float(stamps[j]), s=sig, nd=node: tl.param_response(
                             t, nd, int(s[r.param_index]), int(s.get(r.param_status, 0)), float(s[r.param_value]))))
         records.sort(key=lambda rec: rec[0])
-        if result.first_t is not None:
-            tl.t0 = result.first_t if not tl.events else tl.t0
         for _, apply in records:
             apply()
         if result.load is not None:

@@ -46,7 +46,7 @@ class _NodeState:
 
 @dataclass
 class DriveTimeline:
-    """Builds the event list. ``t`` arguments are log stamps; events store them relative to ``t0``."""
+    """Builds the event list (``t``: log stamps, s; :meth:`summary` makes them relative)."""
 
     state_signal: Signal | None = None
     fault_signal: Signal | None = None
@@ -57,13 +57,12 @@ class DriveTimeline:
     controlword_latency: LatencyKind = field(default_factory=lambda: LatencyKind("controlword", None))
     events: list[dict] = field(default_factory=list)
     counts: Counter = field(default_factory=Counter)
-    t0: float = 0.0
     _nodes: dict[object, _NodeState] = field(default_factory=dict)
 
     def _emit(self, t: float, node: object, kind: str, **info: object) -> None:
         self.counts[kind] += 1
         if len(self.events) < TIMELINE_LIMIT:
-            self.events.append({"t": round(t - self.t0, 9), "node": node, "kind": kind, **info})
+            self.events.append({"t": t, "node": node, "kind": kind, **info})
 
     def _node(self, node: object) -> _NodeState:
         return self._nodes.setdefault(node, _NodeState())
@@ -131,9 +130,11 @@ class DriveTimeline:
             self._emit(t, node, "param_write_response", index=f"0x{index:04X}",
                        status=self._name(self.status_signal, status), value=value)
 
-    def summary(self) -> dict:
+    def summary(self, t0: float) -> dict:
+        """JSON-ready: events with ``t`` in s since ``t0``, counts by kind, each node's last state."""
         final = {str(node): {"state": None if ns.state is None else self._name(self.state_signal, ns.state),
                              "fault": None if ns.fault is None else self._name(self.fault_signal, ns.fault)}
                  for node, ns in self._nodes.items()}
-        return {"events": self.events, "counts": dict(self.counts), "truncated": len(self.events) >= TIMELINE_LIMIT,
+        events = [{**e, "t": round(e["t"] - t0, 9)} for e in self.events]
+        return {"events": events, "counts": dict(self.counts), "truncated": len(self.events) >= TIMELINE_LIMIT,
                 "final": final}
