@@ -181,3 +181,6 @@ class DriveRoles:
     param_status: str = "Status"
     param_write: str = "Write"
     """Value-table name of the write operation in ``param_op``."""
+    wall_clock: tuple[str, ...] = ("McuStatus",)
+    """Messages whose content measures the machine the drive runs on (tick load, execution times), not
+    the run: two identical lockstep runs differ in them. ``compare`` ignores their content by default."""
