@@ -27,8 +27,8 @@ from host.errors import HostError
 from host.inspect.frames import FrameChunk, LogError, iter_chunks
 from host.inspect.inspector import key_text
 from host.inspect.protocol import E2E_SIGNALS, DriveRoles, KnownFrame, MessageMatcher, load_databases
-from host.inspect.timeline import choice_name
 from host.inspect.signals import can_extract, extract_signal
+from host.inspect.timeline import choice_name
 
 __all__ = ["PROBE_FRAMES", "CompareOptions", "CompareResult", "compare_logs"]
 

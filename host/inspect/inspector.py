@@ -26,7 +26,7 @@ from host.inspect.signals import can_extract, extract_signal
 from host.inspect.timeline import DriveTimeline
 from host.inspect.timing import IdTiming, Tolerance
 
-__all__ = ["BitrateError", "Inspection", "InspectOptions", "inspect_log"]
+__all__ = ["BitrateError", "InspectOptions", "Inspection", "inspect_log"]
 
 _SPEED_POINTS = 8192
 
@@ -210,6 +210,7 @@ def inspect_log(path: str | Path, options: InspectOptions | None = None,
         except KeyError:
             roles.missing.append(f"{r.param_request}.{r.param_op}")
     last_values: dict[tuple[int, str], float] = {}
+    lat = result.setpoint_latency
 
     def watch(key: int, name: str, values: np.ndarray) -> np.ndarray:
         idx = _changes(values, last_values.get((key, name)))
@@ -286,7 +287,6 @@ def inspect_log(path: str | Path, options: InspectOptions | None = None,
                 for j in watch(key, "cw", cw).tolist():
                     records.append((int(data_idx[j]), lambda t=float(stamps[j]), v=int(cw[j]), nd=node:
                                     tl.controlword(t, nd, v)))
-            lat = result.setpoint_latency
             if lat is not None and name == r.setpoint[0]:
                 sp = extract_signal(data, setpoint_signal)  # type: ignore[arg-type]
                 first = (key, "sp") not in last_values

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from host.inspect.stats import StreamStats
 
-__all__ = ["LatencyKind", "PENDING_LIMIT"]
+__all__ = ["PENDING_LIMIT", "LatencyKind"]
 
 PENDING_LIMIT = 1000
 """Commands waiting for their effect per node; older ones are counted as no effect."""

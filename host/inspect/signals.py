@@ -31,7 +31,7 @@ def can_extract(message: DbcMessage, signal: Signal) -> bool:
     if signal.is_float and signal.length not in (32, 64):
         return False
     shift = _bit_offset(signal)
-    return 0 <= shift and shift + signal.length <= 64
+    return shift >= 0 and shift + signal.length <= 64
 
 
 def extract_raw(data: np.ndarray, signal: Signal) -> np.ndarray:
