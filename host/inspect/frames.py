@@ -251,6 +251,11 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
     from can.io.blf import BLFParseError
 
     errors = (ValueError, struct.error, BLFParseError, EOFError, UnicodeDecodeError, OSError, IndexError)
+    if path.suffix.lower() == ".blf":
+        with path.open("rb") as f:
+            magic = f.read(4)
+        if magic != b"LOGG":  # python-can's reader would leave the file open when it refuses it
+            raise LogError(f"{path}: cannot read the log: not a BLF file (no LOGG signature)")
     try:
         reader = can.LogReader(str(path))
     except errors as exc:
