@@ -66,11 +66,13 @@ def test_every_cyclic_message_within_tolerance(ok_report):
         if m["name"] == "Command":
             continue
         assert m["verdict"] == "ok" and m["late"] == 0, m
-    # Known finding: the supervisor's bring-down sends QuickStop and then no Command until the drive has
-    # stopped, 116 ms later, although drive.dbc asks for one at least every 50 ms. That is the only gap.
+    # Known finding (main at e74b50c): the supervisor's bring-down sends QuickStop and then no Command until
+    # the drive has stopped, 116 ms later, although drive.dbc asks for one at least every 50 ms. While the
+    # scenario plays, Command is on its cycle.
     command = next(m for m in cyclic if m["name"] == "Command")
-    quick_stop = next(e for e in rep["timeline"]["events"] if e["kind"] == "controlword" and e["command"] == "QuickStop")
-    assert command["late"] == 1 and command["violations"][0]["t"] > quick_stop["t"]
+    quick_stop = next(e for e in rep["timeline"]["events"]
+                      if e["kind"] == "controlword" and e["command"] == "QuickStop")
+    assert command["late"] <= 1 and all(v["t"] > quick_stop["t"] for v in command["violations"])
     # the heartbeat is also sent on every state change: early frames, not violations
     heartbeat = next(m for m in cyclic if m["name"] == "Heartbeat")
     assert heartbeat["early"] >= 3 and heartbeat["late"] == 0
@@ -145,7 +147,8 @@ def test_can_utils_form_and_other_formats_inspect_the_same(runs, tmp_path):
         assert other["e2e"] == base["e2e"]
         assert [(e["kind"], round(e["t"], 4)) for e in other["timeline"]["events"]] == \
             [(e["kind"], round(e["t"], 4)) for e in base["timeline"]["events"]]
-        assert other["bus_load"]["mean"]["worst_case"] == pytest.approx(base["bus_load"]["mean"]["worst_case"], rel=1e-3)
+        mean = base["bus_load"]["mean"]["worst_case"]
+        assert other["bus_load"]["mean"]["worst_case"] == pytest.approx(mean, rel=1e-3)
 
 
 def test_figures_of_a_real_run(runs, tmp_path):

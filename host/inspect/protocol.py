@@ -75,17 +75,21 @@ def load_databases(paths: list[Path] | None) -> list[tuple[str, Database]]:
 
 
 def node_and_base_id(arb_id: int, extended: bool) -> tuple[int, int] | None:
-    """``(node, id at node 0)`` of a frame under the drive's node addressing, or None if it has none."""
-    if extended:
-        return None  # the drive's node addressing covers 11-bit ids
-    node, base = drive_database.split_frame_id(arb_id)
+    """``(node, id at node 0)`` of a frame under the drive's node addressing, or None if it has none.
+
+    The node sits in the same bits of 11-bit drive ids and 29-bit bench ids; the caller looks the base
+    id up with the frame's own id format.
+    """
+    node, base = drive_database.split_frame_id(int(arb_id))
     return (node, base) if node else None
 
 
 def e2e_crc(message: DbcMessage, frame_id: int, payload: bytes) -> int:
     """The E2E CRC that ``payload`` of ``message`` sent at ``frame_id`` must carry (AUTOSAR E2E P01).
 
-    The Data ID is a per-message ``E2EDataID`` attribute when the DBC defines one, else the frame id.
+    The Data ID is a per-message ``E2EDataID`` attribute when the DBC defines one, else the low 16 bits
+    of the frame id including the node (the drive's rule, as :class:`~firmware_sim.can_node.database.Codec`
+    applies it: the whole id for 11-bit drive frames, ``0x8000 | node << 5 | cmd`` for 29-bit bench ones).
     """
     attribute = message.dbc.attributes.get("E2EDataID") if message.dbc is not None else None
     data_id = int(attribute.value) if attribute is not None else frame_id
@@ -137,7 +141,7 @@ class MessageMatcher:
         elif not self._exact_only:
             split = node_and_base_id(*key)
             if split is not None:
-                hit = self._exact.get((split[1], False))
+                hit = self._exact.get((split[1], key[1]))
                 if hit is not None:
                     found = KnownFrame(hit[0], hit[1], split[0])
         self._cache[key] = found
