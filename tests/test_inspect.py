@@ -368,3 +368,90 @@ def test_bad_dbc_and_bad_options(tmp_path, capsys):
             main(["inspect", str(log), *args])
         assert exc.value.code == 2, args
         assert "Traceback" not in capsys.readouterr().err
+
+
+# --- timeline and latency ----------------------------------------------------------------------------
+def _drive_frame(codec: Codec, t: float, name: str, **signals) -> tuple[float, int, bytes]:
+    msg = codec.encode(name, **signals)
+    return (t, msg.arbitration_id, bytes(msg.data))
+
+
+def _heartbeat(codec: Codec, t: float, state: int, fault: int = 0, controller: int = 4) -> tuple:
+    return _drive_frame(codec, t, "Heartbeat", State=state, FaultCode=fault, Controller=controller, AliveCounter=0,
+                        RxCrcErrors=0, RxCounterErrors=0, RxLengthErrors=0, RxRangeErrors=0, RxUnknownFrames=0)
+
+
+def test_timeline_and_latency_of_a_constructed_session(tmp_path):
+    host, drive = Codec(2), Codec(2)
+    f = [
+        _heartbeat(drive, 0.000, 1),                                               # SwitchOnDisabled
+        _drive_frame(host, 0.010, "ControllerSelect", Controller=1, GainSource=0),
+        _heartbeat(drive, 0.012, 1, controller=1),                                 # controller PI after 2 ms
+        _drive_frame(host, 0.020, "Command", Controlword=6),                       # Shutdown
+        _heartbeat(drive, 0.023, 2, controller=1),                                 # 3 ms later
+        _drive_frame(host, 0.030, "ParamRequest", Op=2, Index=0x0001, Value=20.0),  # write current limit
+        _drive_frame(drive, 0.031, "ParamResponse", Status=0, Op=2, Index=0x0001, Value=20.0),
+        _drive_frame(host, 0.035, "ParamRequest", Op=1, Index=0x0010, Value=0.0),   # a read: not a write
+        _drive_frame(drive, 0.036, "ParamResponse", Status=0, Op=1, Index=0x0010, Value=10000.0),
+        _drive_frame(host, 0.040, "Command", Controlword=7),
+        _heartbeat(drive, 0.045, 3, controller=1),                                 # 5 ms
+        _drive_frame(host, 0.050, "Command", Controlword=15),
+        _heartbeat(drive, 0.051, 4, controller=1),                                 # 1 ms
+        _drive_frame(host, 0.060, "SpeedSetpoint", SpeedRef=0.0, AccelFeedForward=0),
+        _drive_frame(drive, 0.061, "TelemetrySpeed", Speed=0.0, SpeedRef=0.0),
+        _drive_frame(host, 0.070, "SpeedSetpoint", SpeedRef=100.0, AccelFeedForward=0),
+        _drive_frame(drive, 0.072, "TelemetrySpeed", Speed=1.0, SpeedRef=100.0),   # setpoint after 2 ms
+        _drive_frame(host, 0.080, "SpeedSetpoint", SpeedRef=50.0, AccelFeedForward=0),
+        _drive_frame(host, 0.081, "SpeedSetpoint", SpeedRef=60.0, AccelFeedForward=0),  # supersedes 50
+        _drive_frame(drive, 0.085, "TelemetrySpeed", Speed=2.0, SpeedRef=60.0),    # 4 ms after 60
+        _drive_frame(drive, 0.090, "Emergency", ErrorCode=0x2310, ErrorRegister=0x03, FaultCode=1, DriveTimeMs=90),
+        _heartbeat(drive, 0.090, 6, fault=1, controller=1),
+        _heartbeat(drive, 0.091, 7, fault=1, controller=1),
+    ]
+    rep = report(write_log(tmp_path / "session.log", f))
+    events = [(round(e["t"], 6), e["kind"]) for e in rep["timeline"]["events"]]
+    assert events == [
+        (0.0, "state"), (0.0, "controller"),
+        (0.01, "controller_select"), (0.012, "controller"), (0.02, "controlword"), (0.023, "state"),
+        (0.03, "param_write"), (0.031, "param_write_response"), (0.04, "controlword"), (0.045, "state"),
+        (0.05, "controlword"), (0.051, "state"), (0.09, "emergency"), (0.09, "state"), (0.09, "fault"),
+        (0.091, "state")], events
+    ev = {(round(e["t"], 6), e["kind"]): e for e in rep["timeline"]["events"]}
+    assert ev[(0.012, "controller")]["controller"] == "PI" and ev[(0.012, "controller")]["previous"] == "PTASMSC_V2"
+    assert ev[(0.01, "controller_select")]["controller"] == "PI"
+    assert ev[(0.03, "param_write")] == {"t": 0.03, "node": 2, "kind": "param_write", "index": "0x0001",
+                                         "value": 20.0}
+    assert ev[(0.031, "param_write_response")]["status"] == "Ok"
+    emergency = ev[(0.09, "emergency")]
+    assert emergency["code_hex"] == "0x2310" and emergency["ErrorCodeName"] == "OverCurrent"
+    assert emergency["register_bits"] == ["generic", "current"]
+    assert ev[(0.09, "fault")]["fault"] == "OverCurrent"
+    assert rep["timeline"]["final"] == {"2": {"state": "Fault", "fault": "OverCurrent"}}
+    cw = rep["latency"]["controlword"]
+    assert (cw["commands"], cw["matched"]) == (3, 3)
+    assert cw["max_ms"] == pytest.approx(5.0) and cw["p50_ms"] == pytest.approx(3.0)
+    sp = rep["latency"]["setpoint"]
+    assert (sp["commands"], sp["matched"], sp["superseded"]) == (3, 2, 1)
+    assert sp["p50_ms"] == pytest.approx(2.0) and sp["max_ms"] == pytest.approx(4.0)
+
+
+def test_memory_does_not_grow_with_the_log(tmp_path):
+    import tracemalloc
+
+    def log(n: int) -> Path:
+        # telemetry ids 0x030..0x033 of node 1 and a heartbeat whose state changes every frame: every
+        # kept list (timeline, events, speed trace, load series) reaches its cap in the shorter log
+        lines = [f"({EPOCH + k * 0.00025:.6f}) vcan0 0{0x30 + k % 4:02X}#{k % 251:02X}000000{k % 7:02X}000000"
+                 for k in range(n)]
+        lines[::5] = [f"({EPOCH + k * 0.00025:.6f}) vcan0 021#0{k % 8}00000000000000" for k in range(0, n, 5)]
+        return write_log(tmp_path / f"{n}.log", lines)
+
+    peaks = []
+    for n in (55_000, 165_000):
+        path = log(n)
+        tracemalloc.start()
+        rep = to_json(inspect_log(path, InspectOptions(chunk_frames=4096)))
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert rep["log"]["frames"] == n
+    assert peaks[1] < 1.25 * peaks[0], peaks
