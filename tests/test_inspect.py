@@ -455,3 +455,43 @@ def test_memory_does_not_grow_with_the_log(tmp_path):
         tracemalloc.stop()
         assert rep["log"]["frames"] == n
     assert peaks[1] < 1.25 * peaks[0], peaks
+
+
+def test_reader_agrees_with_python_can_on_every_kind_of_line(tmp_path):
+    import can
+
+    from host.inspect.frames import iter_chunks
+
+    rng = np.random.default_rng(5)
+    lines = []
+    for k in range(3000):
+        t = f"({EPOCH + k * 0.0001:.6f})"
+        kind = k % 97
+        if kind == 5:
+            lines.append(f"{t} can0 123#R")
+        elif kind == 6:
+            lines.append(f"{t} can0 124#R3 T")
+        elif kind == 7:
+            lines.append(f"{t} can0 125##1{rng.integers(0, 256, 12).astype(np.uint8).tobytes().hex()}")
+        elif kind == 8:
+            lines.append("")
+        else:
+            n = int(rng.integers(0, 9))
+            ident = f"{int(rng.integers(0, 1 << 29)):08X}" if kind % 3 == 0 else f"{int(rng.integers(0, 2048)):03X}"
+            lines.append(f"{t} can0 {ident}#{rng.integers(0, 256, n).astype(np.uint8).tobytes().hex()}"
+                         + (" R" if kind % 2 else ""))
+    path = write_log(tmp_path / "kinds.log", lines)
+    ours = []
+    for chunk in iter_chunks(path, chunk_frames=512):  # several chunks, most of them with odd lines
+        for i in range(len(chunk)):
+            ours.append((round(float(chunk.t[i]), 6), int(chunk.arb_id[i]), bool(chunk.extended[i]),
+                         bool(chunk.remote[i]), bool(chunk.fd[i]), int(chunk.dlc[i]), chunk.payload[i].lower()))
+    theirs = []
+    origin = None
+    with can.LogReader(str(path)) as reader:
+        for m in reader:
+            origin = origin if origin is not None else math.floor(m.timestamp)
+            theirs.append((round(m.timestamp - origin, 6), m.arbitration_id, m.is_extended_id, m.is_remote_frame,
+                           m.is_fd, m.dlc, b"" if m.is_remote_frame else bytes(m.data).hex().encode()))
+    assert len(ours) == len(theirs) == 3000 - len([k for k in range(3000) if k % 97 == 8])
+    assert ours == theirs

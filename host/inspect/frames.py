@@ -212,6 +212,38 @@ def _fast_chunk(lines: list[bytes], first_line: int) -> FrameChunk | None:
                       dlc=(lens // 2).astype(np.uint8), data=data, payload=datas, first_line=first_line)
 
 
+def _mixed_chunk(block: list[bytes], start: int) -> FrameChunk | None:
+    """A block with a few remote, CAN FD or blank lines: those parsed one by one, the rest vectorised.
+
+    None if the block is not like that (the careful parser then reads it all and names any bad line).
+    """
+    special = [k for k, ln in enumerate(block) if b"##" in ln or b"#R" in ln or b"#r" in ln or not ln.strip()]
+    if not special or len(special) > len(block) // 4:
+        return None
+    skip = set(special)
+    plain_idx = [k for k in range(len(block)) if k not in skip]
+    try:
+        odd = [(k, _parse_line(block[k])) for k in special if block[k].strip()]
+    except (ValueError, UnicodeDecodeError):
+        return None
+    plain = _fast_chunk([block[k] for k in plain_idx], start) if plain_idx else _empty_chunk()
+    if plain is None:
+        return None
+    if not odd:
+        plain.first_line = start
+        return plain
+    extra = _chunk_from_lines([ln for _, ln in odd], start)
+    order = np.argsort(np.array(plain_idx + [k for k, _ in odd]), kind="stable")
+    payload = plain.payload + extra.payload
+    return FrameChunk(
+        t=np.concatenate([plain.t, extra.t])[order], arb_id=np.concatenate([plain.arb_id, extra.arb_id])[order],
+        extended=np.concatenate([plain.extended, extra.extended])[order],
+        remote=np.concatenate([plain.remote, extra.remote])[order], fd=np.concatenate([plain.fd, extra.fd])[order],
+        error=np.concatenate([plain.error, extra.error])[order], dlc=np.concatenate([plain.dlc, extra.dlc])[order],
+        data=np.concatenate([plain.data, extra.data])[order], payload=[payload[i] for i in order.tolist()],
+        first_line=start)
+
+
 def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Iterator[FrameChunk]:
     line_no = 0
     with path.open("rb") as f:
@@ -223,6 +255,8 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
             line_no += len(block)
             at_end = not block[-1].endswith(b"\n")
             chunk = _fast_chunk(block, start)
+            if chunk is None and not at_end:
+                chunk = _mixed_chunk(block, start)
             if chunk is None:
                 parsed: list[_Line] = []
                 for k, raw in enumerate(block):
@@ -240,6 +274,8 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
                 if not parsed:
                     continue
                 chunk = _chunk_from_lines(parsed, start)
+            if not len(chunk):
+                continue
             chunk.t = summary.relative(chunk.t, 6)  # candump stamps are whole µs
             summary.frames += len(chunk)
             yield chunk
