@@ -495,3 +495,21 @@ def test_reader_agrees_with_python_can_on_every_kind_of_line(tmp_path):
                            m.is_fd, m.dlc, b"" if m.is_remote_frame else bytes(m.data).hex().encode()))
     assert len(ours) == len(theirs) == 3000 - len([k for k in range(3000) if k % 97 == 8])
     assert ours == theirs
+
+
+def test_a_log_of_two_interfaces_is_inspected_one_at_a_time(tmp_path, capsys):
+    lines = []
+    for k in range(200):
+        lines.append(f"({EPOCH + k * 0.001:.6f}) can0 030#0000000000000000")
+        lines.append(f"({EPOCH + k * 0.001 + 0.0004:.6f}) can1 030#0000000000000000")
+    path = write_log(tmp_path / "any.log", lines)
+    assert main(["inspect", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "2 interfaces (can0, can1)" in err and "--channel" in err
+    assert main(["inspect", str(path), "--channel", "can1", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    m = by_name(rep, "TelemetrySpeed")
+    assert m["count"] == 200 and m["late"] == 0 and m["period_ms"]["max"] == pytest.approx(1.0)
+    assert rep["log"]["channel"] == "can1" and rep["log"]["frames"] == 200
+    assert main(["inspect", str(path), "--channel", "vcan9"]) == 1
+    assert "no frame on interface 'vcan9'" in capsys.readouterr().err

@@ -50,6 +50,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-dbc", action="store_true", help="no database: timing and load per identifier only")
     p.add_argument("--exact-ids", action="store_true",
                    help="match frame ids to the DBC exactly (default: also the drive's node addressing)")
+    p.add_argument("-c", "--channel", default=None, metavar="NAME",
+                   help="inspect only this interface's frames (needed for a log of several, e.g. candump any)")
     p.add_argument("-b", "--bitrate", type=_positive_int, default=None,
                    help="bus bit rate in bit/s (default: the DBC's Baudrate attribute)")
     p.add_argument("--period-tol", type=_number(0.0), default=10.0, metavar="PCT",
@@ -73,7 +75,8 @@ def _do_inspect(args: argparse.Namespace) -> int:
         args.parser.error(f"--step-ms {args.step_ms:g} is longer than --window-ms {args.window_ms:g}")
     options = InspectOptions(dbc=tuple(args.dbc) if args.dbc else None, use_dbc=not args.no_dbc,
                              bitrate=args.bitrate, tolerance=Tolerance(args.period_tol / 100, args.period_tol_ms / 1e3),
-                             window_s=args.window_ms / 1e3, step_s=args.step_ms / 1e3, exact_ids=args.exact_ids)
+                             window_s=args.window_ms / 1e3, step_s=args.step_ms / 1e3, exact_ids=args.exact_ids,
+                             channel=args.channel)
     with tqdm(desc=f"inspect {args.log.name}", unit=" frames", unit_scale=True, disable=None, file=sys.stderr,
               leave=False) as bar:
         inspection = inspect_log(args.log, options, progress=bar.update)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from host.errors import HostError
-from host.inspect.frames import FrameChunk, LogError, iter_chunks
+from host.inspect.frames import FrameChunk, LogError, LogSummary, iter_chunks
 from host.inspect.inspector import key_text
 from host.inspect.protocol import E2E_SIGNALS, DriveRoles, KnownFrame, MessageMatcher, load_databases
 from host.inspect.signals import can_extract, extract_signal
@@ -66,12 +66,22 @@ class CompareResult:
                 "first_difference": self.first_difference, "compared": self.compared}
 
 
+def _single_bus(path: Path) -> Iterator[FrameChunk]:
+    """The log's chunks; a log of several interfaces is refused (compare one bus at a time)."""
+    summary = LogSummary(path, path.suffix.lower())
+    for chunk in iter_chunks(path, summary):
+        if len(summary.channels) > 1:
+            raise HostError(f"{path}: the log holds frames of {len(summary.channels)} interfaces "
+                            f"({', '.join(summary.channels)}); compare logs of one bus")
+        yield chunk
+
+
 class _Frames:
     """A log as a stream of frame columns relative to its first frame (µs), re-chunked on demand."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._chunks: Iterator[FrameChunk] = iter_chunks(path)
+        self._chunks: Iterator[FrameChunk] = _single_bus(path)
         self._buf: list[FrameChunk] = []
         self._offset = 0  # frames of _buf[0] already consumed
         self.t0: float | None = None
@@ -296,7 +306,7 @@ def _collect_series(path: Path, matcher: MessageMatcher, sel: _Selection) -> tup
     series: dict[tuple[str, str], tuple[list, list, object]] = {}
     t0 = None
     last = 0.0
-    for chunk in iter_chunks(path):
+    for chunk in _single_bus(path):
         if t0 is None and len(chunk):
             t0 = float(chunk.t[0])
         if len(chunk):

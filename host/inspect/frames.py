@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -61,11 +61,20 @@ class FrameChunk:
     """First 8 payload bytes, (n, 8) uint8, zero padded."""
     payload: list[bytes]
     """Whole payload of each frame as hex text, as in the log (b"" for remote and error frames)."""
+    channel: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int16))
+    """Interface of each frame, as an index into :attr:`LogSummary.channels`; int16."""
     first_line: int = 0
     """Line (``.log``) or frame number (other formats) of the chunk's first frame, 1-based."""
 
     def __len__(self) -> int:
         return int(self.t.size)
+
+    def select(self, mask: np.ndarray) -> FrameChunk:
+        """The frames where ``mask`` is true, in order."""
+        idx = np.flatnonzero(mask)
+        return FrameChunk(self.t[idx], self.arb_id[idx], self.extended[idx], self.remote[idx], self.fd[idx],
+                          self.error[idx], self.dlc[idx], self.data[idx], [self.payload[i] for i in idx.tolist()],
+                          self.channel[idx], self.first_line)
 
 
 @dataclass
@@ -79,6 +88,17 @@ class LogSummary:
     """Set when the file ends in a cut-off line, which is ignored: the reason, in words."""
     origin: float | None = None
     """Whole seconds of the first stamp; chunk times are relative to it (log stamp = origin + t)."""
+    channels: list[str] = field(default_factory=list)
+    """Interface names in order of first appearance (``can0``, ``vcan0``; python-can's channel for other
+    formats, ``""`` when it records none)."""
+
+    def channel_code(self, name: str) -> int:
+        """Index of interface ``name`` in :attr:`channels` (added on first sight)."""
+        try:
+            return self.channels.index(name)
+        except ValueError:
+            self.channels.append(name)
+            return len(self.channels) - 1
 
     def relative(self, t: np.ndarray, decimals: int | None) -> np.ndarray:
         """``t − origin`` (setting the origin on the first call), rounded to the format's resolution.
@@ -97,7 +117,7 @@ class LogSummary:
 def _empty_chunk() -> FrameChunk:
     z = np.zeros(0, bool)
     return FrameChunk(np.zeros(0), np.zeros(0, np.uint32), z, z, z, z, np.zeros(0, np.uint8),
-                      np.zeros((0, 8), np.uint8), [])
+                      np.zeros((0, 8), np.uint8), [], np.zeros(0, np.int16))
 
 
 # --- candump -L ------------------------------------------------------------------------------------
@@ -111,6 +131,7 @@ class _Line:
     error: bool
     dlc: int
     payload: bytes
+    channel: str = ""
 
 
 def _parse_line(raw: bytes) -> _Line:
@@ -118,7 +139,7 @@ def _parse_line(raw: bytes) -> _Line:
     parts = raw.split()
     if len(parts) not in (3, 4):
         raise ValueError("not a candump -L line '(time) interface id#data'")
-    stamp, _, frame = parts[0], parts[1], parts[2]
+    stamp, channel, frame = parts[0], parts[1], parts[2]
     if len(parts) == 4 and parts[3] not in _DIRECTIONS:
         raise ValueError(f"unexpected field {parts[3]!r} after the frame")
     if not (stamp.startswith(b"(") and stamp.endswith(b")")):
@@ -151,10 +172,10 @@ def _parse_line(raw: bytes) -> _Line:
         if dlc > (64 if fd else 8):
             raise ValueError(f"{dlc} data bytes is too long for a {'CAN FD' if fd else 'classic CAN'} frame")
         payload = rest
-    return _Line(t, value & _CAN_ID_MASK, extended, remote, fd, error, dlc, payload)
+    return _Line(t, value & _CAN_ID_MASK, extended, remote, fd, error, dlc, payload, channel.decode("utf-8", "replace"))
 
 
-def _chunk_from_lines(lines: list[_Line], first_line: int) -> FrameChunk:
+def _chunk_from_lines(lines: list[_Line], first_line: int, summary: LogSummary) -> FrameChunk:
     n = len(lines)
     data = np.zeros((n, 8), np.uint8)
     for i, ln in enumerate(lines):
@@ -169,10 +190,11 @@ def _chunk_from_lines(lines: list[_Line], first_line: int) -> FrameChunk:
         fd=np.fromiter((ln.fd for ln in lines), bool, n),
         error=np.fromiter((ln.error for ln in lines), bool, n),
         dlc=np.fromiter((ln.dlc for ln in lines), np.uint8, n),
-        data=data, payload=[ln.payload for ln in lines], first_line=first_line)
+        data=data, payload=[ln.payload for ln in lines],
+        channel=np.fromiter((summary.channel_code(ln.channel) for ln in lines), np.int16, n), first_line=first_line)
 
 
-def _fast_chunk(lines: list[bytes], first_line: int) -> FrameChunk | None:
+def _fast_chunk(lines: list[bytes], first_line: int, summary: LogSummary) -> FrameChunk | None:
     """The common case, vectorised: classic data frames, no blank lines, every line with or without the
     R/T field. None if any line needs the careful parser (which then names the faulty line)."""
     n = len(lines)
@@ -189,6 +211,7 @@ def _fast_chunk(lines: list[bytes], first_line: int) -> FrameChunk | None:
         return None  # a frame without '#', or a CAN FD frame ('##')
     ids = parts[0::2]
     datas = parts[1::2]
+    names = tokens[1::per]
     try:
         t = np.fromiter(map(float, (x[1:-1] for x in stamps)), np.float64, n)
         id_len = np.fromiter(map(len, ids), np.int8, n)
@@ -207,12 +230,14 @@ def _fast_chunk(lines: list[bytes], first_line: int) -> FrameChunk | None:
         return None
     extended = id_len == 8
     error = extended & ((arb & _CAN_ERR_FLAG) != 0)
+    codes = {x: summary.channel_code(x.decode("utf-8", "replace")) for x in set(names)}
     return FrameChunk(t=t, arb_id=(arb & _CAN_ID_MASK).astype(np.uint32), extended=extended,
                       remote=np.zeros(n, bool), fd=np.zeros(n, bool), error=error,
-                      dlc=(lens // 2).astype(np.uint8), data=data, payload=datas, first_line=first_line)
+                      dlc=(lens // 2).astype(np.uint8), data=data, payload=datas,
+                      channel=np.fromiter(map(codes.__getitem__, names), np.int16, n), first_line=first_line)
 
 
-def _mixed_chunk(block: list[bytes], start: int) -> FrameChunk | None:
+def _mixed_chunk(block: list[bytes], start: int, summary: LogSummary) -> FrameChunk | None:
     """A block with a few remote, CAN FD or blank lines: those parsed one by one, the rest vectorised.
 
     None if the block is not like that (the careful parser then reads it all and names any bad line).
@@ -226,13 +251,13 @@ def _mixed_chunk(block: list[bytes], start: int) -> FrameChunk | None:
         odd = [(k, _parse_line(block[k])) for k in special if block[k].strip()]
     except (ValueError, UnicodeDecodeError):
         return None
-    plain = _fast_chunk([block[k] for k in plain_idx], start) if plain_idx else _empty_chunk()
+    plain = _fast_chunk([block[k] for k in plain_idx], start, summary) if plain_idx else _empty_chunk()
     if plain is None:
         return None
     if not odd:
         plain.first_line = start
         return plain
-    extra = _chunk_from_lines([ln for _, ln in odd], start)
+    extra = _chunk_from_lines([ln for _, ln in odd], start, summary)
     order = np.argsort(np.array(plain_idx + [k for k, _ in odd]), kind="stable")
     payload = plain.payload + extra.payload
     return FrameChunk(
@@ -241,7 +266,7 @@ def _mixed_chunk(block: list[bytes], start: int) -> FrameChunk | None:
         remote=np.concatenate([plain.remote, extra.remote])[order], fd=np.concatenate([plain.fd, extra.fd])[order],
         error=np.concatenate([plain.error, extra.error])[order], dlc=np.concatenate([plain.dlc, extra.dlc])[order],
         data=np.concatenate([plain.data, extra.data])[order], payload=[payload[i] for i in order.tolist()],
-        first_line=start)
+        channel=np.concatenate([plain.channel, extra.channel])[order], first_line=start)
 
 
 def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Iterator[FrameChunk]:
@@ -254,9 +279,9 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
             start = line_no + 1
             line_no += len(block)
             at_end = not block[-1].endswith(b"\n")
-            chunk = _fast_chunk(block, start)
+            chunk = _fast_chunk(block, start, summary)
             if chunk is None and not at_end:
-                chunk = _mixed_chunk(block, start)
+                chunk = _mixed_chunk(block, start, summary)
             if chunk is None:
                 parsed: list[_Line] = []
                 for k, raw in enumerate(block):
@@ -273,7 +298,7 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
                         raise LogError(f"{path}: line {number}: {exc}: {text!r}") from None
                 if not parsed:
                     continue
-                chunk = _chunk_from_lines(parsed, start)
+                chunk = _chunk_from_lines(parsed, start, summary)
             if not len(chunk):
                 continue
             chunk.t = summary.relative(chunk.t, 6)  # candump stamps are whole µs
@@ -305,10 +330,10 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
             lines.append(_Line(float(msg.timestamp), int(msg.arbitration_id) & _CAN_ID_MASK,
                                bool(msg.is_extended_id), bool(msg.is_remote_frame), bool(msg.is_fd),
                                bool(msg.is_error_frame), int(msg.dlc) if msg.is_remote_frame else len(msg.data),
-                               payload))
+                               payload, "" if msg.channel is None else str(msg.channel)))
             if len(lines) >= chunk_frames:
                 summary.frames += len(lines)
-                chunk = _chunk_from_lines(lines, number - len(lines) + 1)
+                chunk = _chunk_from_lines(lines, number - len(lines) + 1, summary)
                 chunk.t = summary.relative(chunk.t, 9)
                 yield chunk
                 lines = []
@@ -320,7 +345,7 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
             stop()
     if lines:
         summary.frames += len(lines)
-        chunk = _chunk_from_lines(lines, number - len(lines) + 1)
+        chunk = _chunk_from_lines(lines, number - len(lines) + 1, summary)
         chunk.t = summary.relative(chunk.t, 9)
         yield chunk
 

@@ -40,6 +40,7 @@ class InspectOptions:
     :param tolerance: period tolerance against ``GenMsgCycleTime``.
     :param window_s, step_s: bus-load sliding window and its bin width (s).
     :param exact_ids: match frame ids to the databases exactly (no drive node addressing).
+    :param channel: inspect only the frames of this interface (required for a log of several).
     """
 
     dbc: tuple[Path, ...] | None = None
@@ -49,6 +50,7 @@ class InspectOptions:
     window_s: float = 0.1
     step_s: float = 0.01
     exact_ids: bool = False
+    channel: str | None = None
     roles: DriveRoles = field(default_factory=DriveRoles)
     chunk_frames: int = CHUNK_FRAMES
 
@@ -122,6 +124,9 @@ def inspect_log(path: str | Path, options: InspectOptions | None = None,
         result.roles_missing = feed.missing
 
     for chunk in iter_chunks(path, summary, options.chunk_frames):
+        chunk = _one_channel(chunk, summary, options.channel)
+        if not len(chunk):
+            continue
         _count(result, chunk)
         frames = np.flatnonzero(~chunk.error)
         keys = chunk.arb_id[frames].astype(np.int64) | (chunk.extended[frames].astype(np.int64) << 32)
@@ -140,6 +145,18 @@ def inspect_log(path: str | Path, options: InspectOptions | None = None,
             progress(len(chunk))
     _finish(result)
     return result
+
+
+def _one_channel(chunk: FrameChunk, summary: LogSummary, channel: str | None) -> FrameChunk:
+    """The chunk's frames of ``channel``; refuses a log of several interfaces without one."""
+    if channel is not None:
+        if channel not in summary.channels:
+            return chunk.select(np.zeros(len(chunk), bool))
+        return chunk.select(chunk.channel == summary.channels.index(channel))
+    if len(summary.channels) > 1:
+        raise HostError(f"{summary.path}: the log holds frames of {len(summary.channels)} interfaces "
+                        f"({', '.join(summary.channels)}); inspect one bus at a time with --channel NAME")
+    return chunk
 
 
 def _count(result: Inspection, chunk: FrameChunk) -> None:
@@ -182,6 +199,9 @@ def _identifier(result: Inspection, matcher: MessageMatcher | None, feed: DriveF
 def _finish(result: Inspection) -> None:
     """Close the load bins; refuse what cannot be judged at all."""
     path, summary = result.path, result.summary
+    if result.frames == 0 and result.options.channel is not None and summary.frames:
+        raise HostError(f"{path}: no frame on interface {result.options.channel!r}; the log has "
+                        f"{', '.join(repr(c) for c in summary.channels)}")
     if result.frames == 0:
         raise LogError(f"{path}: the log holds no frames" + (f" ({summary.truncated_tail})"
                                                              if summary.truncated_tail else ""))

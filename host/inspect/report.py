@@ -117,6 +117,8 @@ def to_json(ins: Inspection) -> dict:
            "identifiers": len(ins.timing), "error_frames": ins.error_frames, "fd_frames": ins.fd_frames,
            "remote_frames": ins.remote_frames, "extended_frames": ins.extended_frames,
            "unknown_frames": unknown, "undecodable_frames": ins.undecodable, "databases": ins.databases,
+           "channel": ins.options.channel if ins.options.channel is not None else
+           (ins.summary.channels[0] if ins.summary.channels else None),
            "period_tolerance": {"rel": ins.options.tolerance.rel, "abs_ms": ins.options.tolerance.abs_s * 1e3}}
     return _clean({
         "schema": SCHEMA, "log": log, "warnings": list(ins.warnings),
