@@ -513,3 +513,23 @@ def test_a_log_of_two_interfaces_is_inspected_one_at_a_time(tmp_path, capsys):
     assert rep["log"]["channel"] == "can1" and rep["log"]["frames"] == 200
     assert main(["inspect", str(path), "--channel", "vcan9"]) == 1
     assert "no frame on interface 'vcan9'" in capsys.readouterr().err
+
+
+def test_load_series_stays_short_and_keeps_the_load():
+    from host.inspect.busload import LoadMeter
+
+    meter = LoadMeter(1_000_000, window_s=0.1, step_s=0.01)
+    # 60 s of one 100-bit frame per ms (10 % load), then 30 s of silence, then 10 s more frames
+    for start in range(0, 60_000, 5_000):
+        t = (start + np.arange(5_000)) * 1e-3
+        meter.add(t, np.full(t.size, 100.0), np.full(t.size, 90.0))
+    t = 90.0 + np.arange(10_000) * 1e-3
+    meter.add(t, np.full(t.size, 100.0), np.full(t.size, 90.0))
+    meter.finish()
+    ts, worst, actual = meter.series_arrays()
+    assert ts.size <= 2048
+    busy = (ts < 59.9) | (ts >= 90.0) & (ts < 99.9)
+    assert worst[busy] == pytest.approx(0.10) and actual[busy] == pytest.approx(0.09)
+    assert worst[(ts > 60.5) & (ts < 89.5)] == pytest.approx(0.0)
+    assert meter.peak_worst == pytest.approx(0.10)
+    assert meter.mean(actual=False) == pytest.approx(70_000 * 100 / 99.999e6)  # span: first to last stamp

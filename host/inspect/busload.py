@@ -129,24 +129,27 @@ class _Series:
     """Per bucket: [worst-case bits, actual bits, bins so far]."""
 
     def push(self, worst: float, actual: float, bins: int = 1) -> None:
+        """Append ``bins`` bins carrying ``worst`` and ``actual`` bits in all (a silent stretch: bins > 1, 0 bits)."""
+        first = True
         while bins > 0:
             if not self.sums or self.sums[-1][2] >= self.bins_per_bucket:
                 if len(self.sums) >= _SERIES_POINTS:
-                    merged = []
-                    for i in range(0, len(self.sums), 2):
-                        pair = self.sums[i:i + 2]
-                        merged.append([sum(p[0] for p in pair), sum(p[1] for p in pair), sum(p[2] for p in pair)])
-                    self.sums = merged
-                    self.bins_per_bucket *= 2
+                    self._halve()
                     continue
                 self.sums.append([0.0, 0.0, 0])
             last = self.sums[-1]
-            take = min(bins, self.bins_per_bucket - last[2])
-            if take == bins:
+            take = min(bins, self.bins_per_bucket - int(last[2]))
+            if first:
                 last[0] += worst
                 last[1] += actual
+                first = False
             last[2] += take
             bins -= take
+
+    def _halve(self) -> None:
+        """Merge neighbouring buckets: half as many, each twice as long."""
+        self.sums = [[sum(p[k] for p in self.sums[i:i + 2]) for k in range(3)] for i in range(0, len(self.sums), 2)]
+        self.bins_per_bucket *= 2
 
 
 @dataclass

@@ -249,9 +249,7 @@ def _frames_mode(a: _Frames, b: _Frames, matcher: MessageMatcher | None, sel: _S
             text = f"{other} ends after {compared} frames; {longer} goes on with frame {compared + 1}: {first}"
             return CompareResult("frames", False, text, {"frame": compared + 1, "kind": "length",
                                                          "text": text}, {"frames": compared})
-        n = min(len(ca["t_us"]), len(cb["t_us"]))
-        if len(ca["t_us"]) != len(cb["t_us"]):  # the shorter log is at its end: compare the common part
-            pass
+        n = min(len(ca["t_us"]), len(cb["t_us"]))  # fewer than asked: that log is at its end
         same_frame = ((ca["t_us"][:n] == cb["t_us"][:n]) & (ca["arb"][:n] == cb["arb"][:n])
                       & (ca["ext"][:n] == cb["ext"][:n]) & (ca["remote"][:n] == cb["remote"][:n])
                       & (ca["fd"][:n] == cb["fd"][:n]) & (ca["error"][:n] == cb["error"][:n])

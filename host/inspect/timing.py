@@ -11,7 +11,6 @@ A period is the time between two consecutive frames of one identifier. Against a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,7 +109,3 @@ class IdTiming:
             "verdict": verdict,
         }
 
-
-def nan_to_none(x: float) -> float | None:
-    """JSON has no NaN."""
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
