@@ -24,7 +24,8 @@ from host.inspect.protocol import DriveRoles, KnownFrame, MessageMatcher, load_d
 from host.inspect.timeline import DriveTimeline
 from host.inspect.timing import IdTiming, Tolerance
 
-__all__ = ["BitrateError", "InspectOptions", "Inspection", "inspect_log"]
+__all__ = ["BitrateError", "InspectOptions", "Inspection", "inspect_log", "key_text"]
+
 
 class BitrateError(HostError):
     """The bit rate cannot carry the log's traffic (mean load above 100 %)."""
@@ -84,12 +85,9 @@ class Inspection:
     warnings: list[str] = field(default_factory=list)
 
 
-def _key(arb_id: int, extended: bool) -> int:
-    return int(arb_id) | (int(extended) << 32)
-
-
 def key_text(key: int) -> str:
-    """``0x021`` (11-bit) or ``0x18FF0001x`` (29-bit, x marks extended)."""
+    """Text of an identifier key (``arbitration id | extended << 32``): ``0x021`` (11-bit) or ``0x18FF0001x``
+    (29-bit, x marks extended)."""
     arb, ext = key & 0x1FFFFFFF, bool(key >> 32)
     return f"0x{arb:08X}x" if ext else f"0x{arb:03X}"
 
