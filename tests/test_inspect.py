@@ -310,6 +310,11 @@ def test_cli_json_has_the_documented_keys(tmp_path, capsys):
     assert saved["figures"]["bus_load.png"]["written"] is True
     assert saved["figures"]["periods.png"]["written"] is True
     assert saved["figures"]["timeline.png"] == {"written": False, "reason": "the log holds no Heartbeat frame"}
+    assert rep["timeline"] == {"judged": False, "reason": "the log holds no Heartbeat frame", "events": [],
+                               "counts": {}, "truncated": False, "final": {}}
+    assert rep["latency"]["controlword"] is None and "Heartbeat" in rep["latency"]["reason"]
+    assert rep["latency"]["setpoint"] == {"commands": 0, "matched": 0, "p50_ms": None, "p99_ms": None,
+                                          "max_ms": None, "superseded": 0, "no_effect": 0}
     assert (tmp_path / "out" / "bus_load.png").stat().st_size > 1000
     assert not (tmp_path / "out" / "timeline.png").exists()
 

@@ -99,12 +99,15 @@ def _timeline(ins: Inspection, t0: float) -> dict:
 
 
 def _latency(ins: Inspection) -> dict:
-    reason = _drive_reason(ins)
-    if reason is not None:
-        return {"judged": False, "reason": reason, "setpoint": None, "controlword": None}
-    return {"judged": True, "reason": None,
-            "setpoint": ins.setpoint_latency.summary() if ins.setpoint_latency is not None else None,
-            "controlword": ins.timeline.controlword_latency.summary()}
+    """Setpoint latency needs the setpoint and telemetry messages; controlword latency the state frames."""
+    if not ins.databases:
+        return {"judged": False, "reason": "no DBC (--no-dbc)", "setpoint": None, "controlword": None}
+    state_reason = _drive_reason(ins)
+    setpoint = ins.setpoint_latency.summary() if ins.setpoint_latency is not None else None
+    reasons = [r for r in (None if setpoint else "the DBCs lack the setpoint or its telemetry echo",
+                           None if state_reason is None else f"controlword: {state_reason}") if r]
+    return {"judged": True, "reason": "; ".join(reasons) or None, "setpoint": setpoint,
+            "controlword": ins.timeline.controlword_latency.summary() if state_reason is None else None}
 
 
 def to_json(ins: Inspection) -> dict:
@@ -227,6 +230,8 @@ def to_text(report: dict, max_events: int = 40) -> str:
     if not lat["judged"]:
         lines.append(f"latency: not judged: {lat['reason']}")
     else:
+        if lat["reason"]:
+            lines.append(f"latency: not judged for {lat['reason']}")
         for kind in ("setpoint", "controlword"):
             s = lat[kind]
             if s is None:
