@@ -11,8 +11,6 @@ import json
 import math
 from pathlib import Path
 
-from host.inspect.compare import CompareOptions, compare_logs
-
 
 def _tolerance(text: str) -> tuple[str, float]:
     name, sep, value = text.rpartition("=")
@@ -49,6 +47,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do_compare(args: argparse.Namespace) -> int:
+    from host.inspect.compare import CompareOptions, compare_logs  # numpy and cantools: not for --help
+
     if args.no_dbc and (args.dbc or args.signals or args.tol):
         args.parser.error("--no-dbc excludes --dbc, --signals and --tol")
     if args.no_dbc and args.mode == "signals":

@@ -11,12 +11,6 @@ import json
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from host.inspect.figures import write_figures
-from host.inspect.inspector import InspectOptions, inspect_log
-from host.inspect.report import to_json, to_text
-from host.inspect.timing import Tolerance
 
 
 def _positive_int(text: str) -> int:
@@ -69,6 +63,14 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do_inspect(args: argparse.Namespace) -> int:
+    # numpy, cantools and matplotlib are imported here, not when the parser is built: --help stays quick
+    from tqdm import tqdm
+
+    from host.inspect.figures import write_figures
+    from host.inspect.inspector import InspectOptions, inspect_log
+    from host.inspect.report import to_json, to_text
+    from host.inspect.timing import Tolerance
+
     if args.no_dbc and args.dbc:
         args.parser.error("--dbc and --no-dbc exclude each other")
     if args.step_ms > args.window_ms:
