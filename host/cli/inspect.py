@@ -12,7 +12,6 @@ import sys
 from pathlib import Path
 
 
-
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
