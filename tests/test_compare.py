@@ -14,12 +14,24 @@ from host.cli.main import main
 from host.inspect.compare import CompareOptions, compare_logs
 
 REPO = Path(__file__).resolve().parents[1]
-PMSM_HOST = REPO / ".venv" / "bin" / "pmsm-host"
+PYTHON = REPO / ".venv" / "bin" / "python"
 CASE2 = REPO / "scenarios" / "case2_step.toml"
+
+# `pmsm-host run` with the embedded drive's idle heartbeat (firmware_sim/can_node/pacing.py: a heartbeat
+# whenever no frame arrives for 0.1 s of *wall* time, also in lockstep) pushed out to 2 s. On a loaded
+# machine the 0.1 s heartbeat lands in the log at a different place in each run, so two lockstep runs
+# are not the same frames: `compare` says so (test_an_extra_frame_is_named), and that is a finding about
+# the lockstep mode. Here the runs are meant to be identical, so the wall clock is kept out.
+_RUN = ("import functools, sys\n"
+        "import host.embedded as embedded\n"
+        "embedded.PacingCfg = functools.partial(embedded.PacingCfg, idle_heartbeat_s=2.0)\n"
+        "from host.cli.main import main\n"
+        "sys.exit(main(sys.argv[1:]))\n")
 
 
 def _host(args: list[str], cwd: Path, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([str(PMSM_HOST), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([str(PYTHON), "-c", _RUN, *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -109,6 +121,17 @@ def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
     assert result.mode == "signals"
     assert main(["compare", str(logs["a"]), str(shifted), "--mode", "frames"]) == 1
     assert "frame 1: A has" in capsys.readouterr().out
+
+
+def test_an_extra_frame_is_named(logs, tmp_path, capsys):
+    # what a wall-clock heartbeat does to a lockstep log: one more frame in the first slice
+    lines = logs["a"].read_text().splitlines()
+    stamp = lines[2].split()[0]
+    extra = tmp_path / "extra.log"
+    extra.write_text("\n".join([*lines[:2], f"{stamp} virtual0 021#0100140000000000 R", *lines[2:]]) + "\n")
+    assert main(["compare", str(logs["a"]), str(extra)]) == 1
+    out = capsys.readouterr().out
+    assert "(frames): frame 3: A has " in out and "B has Heartbeat@1 (0x021) at t = 0.001000 s" in out
 
 
 def test_truncated_run_names_the_end(logs, tmp_path, capsys):

@@ -11,12 +11,13 @@ log's sample times inside the overlap of both logs (times since each log's first
 log's most recent value at or before each time; the first time ``|a − b|`` exceeds the signal's tolerance
 is the answer. Memory grows with the selected signals' samples (16 bytes each), not with the log.
 
-``mode="auto"`` picks frames when the first :data:`PROBE_FRAMES` frames of both logs have the same times
-and identifiers.
+``mode="auto"`` picks frames when at least 95 % of the first :data:`PROBE_FRAMES` frames of both logs are
+the same (time, identifier) pairs.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -383,12 +384,18 @@ def _signals_mode(path_a: Path, path_b: Path, matcher: MessageMatcher | None, se
 
 
 def _probe_lockstep(path_a: Path, path_b: Path) -> bool:
+    """Lockstep runs: at least 95 % of the first frames of both logs are the same (time, id) pairs.
+
+    A multiset, not the sequence: one extra or missing frame early on must still be named frame by frame.
+    """
     a, b = _Frames(path_a), _Frames(path_b)
     ca, cb = a.take(PROBE_FRAMES), b.take(PROBE_FRAMES)
     if ca is None or cb is None:
         return False
     n = min(len(ca["t_us"]), len(cb["t_us"]))
-    return bool(n and (ca["t_us"][:n] == cb["t_us"][:n]).all() and (ca["arb"][:n] == cb["arb"][:n]).all())
+    pairs_a = Counter(zip(ca["t_us"][:n].tolist(), ca["arb"][:n].tolist(), strict=True))
+    pairs_b = Counter(zip(cb["t_us"][:n].tolist(), cb["arb"][:n].tolist(), strict=True))
+    return n > 0 and sum((pairs_a & pairs_b).values()) >= 0.95 * n
 
 
 def compare_logs(path_a: str | Path, path_b: str | Path, options: CompareOptions | None = None) -> CompareResult:
