@@ -234,70 +234,72 @@ def _signal_words(d: dict) -> str:
             f"{_value_words(d['b'], d['b_name'], d['unit'])} in B")
 
 
+def _ends(compared: int, ca: dict | None, cb: dict | None, k: int, matcher: MessageMatcher | None) -> CompareResult:
+    """One log ended after ``compared`` frames; the other goes on with its frame ``k`` of this block."""
+    longer, other, cols = ("B", "A", cb) if ca is None or (cb is not None and len(cb["t_us"]) > k) else ("A", "B", ca)
+    text = (f"{other} ends after {compared} frames; {longer} goes on with frame {compared + 1}: "
+            f"{_describe(cols, k, matcher)}")  # type: ignore[arg-type]
+    return CompareResult("frames", False, text, {"frame": compared + 1, "kind": "length", "text": text},
+                         {"frames": compared})
+
+
+def _content_difference(ca: dict, cb: dict, i: int, matcher: MessageMatcher | None,
+                        sel: _Selection) -> CompareResult | None:
+    """The difference of two frames at the same time and id whose payloads differ, or None if it does not count."""
+    arb, ext = int(ca["arb"][i]), bool(ca["ext"][i])
+    known = matcher.match(arb, ext) if matcher else None
+    frame, where = int(ca["index"][i]) + 1, _describe(ca, i, matcher)
+    base = {"frame": frame, "t": ca["t_us"][i] / 1e6, "id": key_text(arb | ext << 32)}
+    if known is None:
+        if sel.wanted is not None:
+            return None  # only the selected signals count
+        text = f"frame {frame}: {where}: payload {ca['payload'][i].decode()} in A, {cb['payload'][i].decode()} in B"
+        return CompareResult("frames", False, text, {**base, "kind": "payload", "text": text})
+    if not sel.message_selected(known.message.name):
+        return None
+    diffs = _payload_difference(known, ca["payload"][i], cb["payload"][i], sel)
+    if not diffs:
+        return None
+    text = f"frame {frame}: {where}: " + "; ".join(_signal_words(d) for d in diffs)
+    return CompareResult("frames", False, text, {**base, "kind": "signals", "message": known.label,
+                                                 "signals": diffs, "text": text})
+
+
 def _frames_mode(a: _Frames, b: _Frames, matcher: MessageMatcher | None, sel: _Selection) -> CompareResult:
+    """Walk both logs a block at a time; the first frame that differs in time, id, kind or content."""
     compared = 0
-    content_checked = 0
     while True:
         ca, cb = a.take(65_536), b.take(65_536)
         if ca is None and cb is None:
-            return CompareResult("frames", True, f"identical: {compared} frames, same times, ids and content"
-                                 + ("" if sel.wanted is None and not sel.options.tolerances else
-                                    " (within the selected signals and tolerances)"),
-                                 compared={"frames": compared, "content_checked": content_checked})
+            scope = "" if sel.wanted is None and not sel.options.tolerances else \
+                " (within the selected signals and tolerances)"
+            return CompareResult("frames", True, f"identical: {compared} frames, same times, ids and content{scope}",
+                                 compared={"frames": compared})
         if ca is None or cb is None:
-            longer, other, cols = ("B", "A", cb) if ca is None else ("A", "B", ca)
-            first = _describe(cols, 0, matcher)
-            text = f"{other} ends after {compared} frames; {longer} goes on with frame {compared + 1}: {first}"
-            return CompareResult("frames", False, text, {"frame": compared + 1, "kind": "length",
-                                                         "text": text}, {"frames": compared})
+            return _ends(compared, ca, cb, 0, matcher)
         n = min(len(ca["t_us"]), len(cb["t_us"]))  # fewer than asked: that log is at its end
-        same_frame = ((ca["t_us"][:n] == cb["t_us"][:n]) & (ca["arb"][:n] == cb["arb"][:n])
-                      & (ca["ext"][:n] == cb["ext"][:n]) & (ca["remote"][:n] == cb["remote"][:n])
-                      & (ca["fd"][:n] == cb["fd"][:n]) & (ca["error"][:n] == cb["error"][:n])
-                      & (ca["dlc"][:n] == cb["dlc"][:n]))
+        same_frame = np.ones(n, bool)
+        for column in ("t_us", "arb", "ext", "remote", "fd", "error", "dlc"):
+            same_frame &= ca[column][:n] == cb[column][:n]
         bad_frame = np.flatnonzero(~same_frame)
         limit = int(bad_frame[0]) if bad_frame.size else n
         same_bytes = (ca["data"][:limit] == cb["data"][:limit]).all(axis=1)
-        long_fd = np.flatnonzero(ca["fd"][:limit] & (ca["dlc"][:limit] > 8))
-        for i in long_fd.tolist():
+        for i in np.flatnonzero(ca["fd"][:limit] & (ca["dlc"][:limit] > 8)).tolist():  # beyond the 8 bytes
             same_bytes[i] = ca["payload"][i] == cb["payload"][i]
         for i in np.flatnonzero(~same_bytes).tolist():
-            arb, ext = int(ca["arb"][i]), bool(ca["ext"][i])
-            known = matcher.match(arb, ext) if matcher else None
-            where = _describe(ca, i, matcher)
-            if known is None:
-                if sel.wanted is not None:
-                    continue
-                text = (f"frame {int(ca['index'][i]) + 1}: {where}: payload {ca['payload'][i].decode()} in A, "
-                        f"{cb['payload'][i].decode()} in B")
-                return CompareResult("frames", False, text, {"frame": int(ca["index"][i]) + 1, "kind": "payload",
-                                                             "t": ca["t_us"][i] / 1e6, "id": key_text(arb | ext << 32),
-                                                             "text": text}, {"frames": compared + i})
-            if not sel.message_selected(known.message.name):
-                continue
-            content_checked += 1
-            diffs = _payload_difference(known, ca["payload"][i], cb["payload"][i], sel)
-            if not diffs:
-                continue
-            words = "; ".join(_signal_words(d) for d in diffs)
-            text = f"frame {int(ca['index'][i]) + 1}: {where}: {words}"
-            return CompareResult("frames", False, text, {
-                "frame": int(ca["index"][i]) + 1, "kind": "signals", "t": ca["t_us"][i] / 1e6,
-                "id": key_text(arb | ext << 32), "message": known.label, "signals": diffs, "text": text},
-                {"frames": compared + i})
+            found = _content_difference(ca, cb, i, matcher, sel)
+            if found is not None:
+                found.compared = {"frames": compared + i}
+                return found
         if bad_frame.size:
             i = int(bad_frame[0])
-            text = (f"frame {int(ca['index'][i]) + 1}: A has {_describe(ca, i, matcher)}, "
-                    f"B has {_describe(cb, i, matcher)}")
-            return CompareResult("frames", False, text, {"frame": int(ca["index"][i]) + 1, "kind": "sequence",
-                                                         "text": text}, {"frames": compared + i})
+            frame = int(ca["index"][i]) + 1
+            text = f"frame {frame}: A has {_describe(ca, i, matcher)}, B has {_describe(cb, i, matcher)}"
+            return CompareResult("frames", False, text, {"frame": frame, "kind": "sequence", "text": text},
+                                 {"frames": compared + i})
         compared += n
         if len(ca["t_us"]) != len(cb["t_us"]):
-            longer, other, cols, k = ("A", "B", ca, n) if len(ca["t_us"]) > n else ("B", "A", cb, n)
-            text = (f"{other} ends after {compared} frames; {longer} goes on with frame {compared + 1}: "
-                    f"{_describe(cols, k, matcher)}")
-            return CompareResult("frames", False, text, {"frame": compared + 1, "kind": "length", "text": text},
-                                 {"frames": compared})
+            return _ends(compared, ca, cb, n, matcher)
 
 
 def _collect_series(path: Path, matcher: MessageMatcher, sel: _Selection) -> tuple[dict, float]:
