@@ -230,7 +230,7 @@ def _fast_chunk(lines: list[bytes], first_line: int, summary: LogSummary) -> Fra
         return None
     extended = id_len == 8
     error = extended & ((arb & _CAN_ERR_FLAG) != 0)
-    codes = {x: summary.channel_code(x.decode("utf-8", "replace")) for x in set(names)}
+    codes = {x: summary.channel_code(x.decode("utf-8", "replace")) for x in dict.fromkeys(names)}  # log order
     return FrameChunk(t=t, arb_id=(arb & _CAN_ID_MASK).astype(np.uint32), extended=extended,
                       remote=np.zeros(n, bool), fd=np.zeros(n, bool), error=error,
                       dlc=(lens // 2).astype(np.uint8), data=data, payload=datas,
