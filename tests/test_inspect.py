@@ -351,11 +351,17 @@ def test_bad_logs_give_one_clear_error(tmp_path, capsys, name):
 def test_truncated_last_line_is_reported_and_the_rest_inspected(tmp_path, capsys):
     frames = setpoints(20, 0.01)
     path = write_log(tmp_path / "cut.log", frames)
-    path.write_bytes(path.read_bytes()[:-12])  # cut inside the last line's data
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-12])  # cut inside the last line's data
     assert main(["inspect", str(path), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert by_name(rep, "SpeedSetpoint")["count"] == 19
     assert any("line 20 is cut off" in w for w in rep["warnings"])
+    path.write_bytes(whole[:-3])  # cut before " R\n": the last line still parses
+    assert main(["inspect", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert by_name(rep, "SpeedSetpoint")["count"] == 20
+    assert any("does not end with a newline" in w and "(20)" in w for w in rep["warnings"])
 
 
 def test_bad_dbc_and_bad_options(tmp_path, capsys):

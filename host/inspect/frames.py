@@ -299,6 +299,9 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
                 if not parsed:
                     continue
                 chunk = _chunk_from_lines(parsed, start, summary)
+            if at_end and summary.truncated_tail is None and block[-1].strip():
+                summary.truncated_tail = (f"the file does not end with a newline: its last line ({line_no}) may be "
+                                          "cut off; it was read as it stands")
             if not len(chunk):
                 continue
             chunk.t = summary.relative(chunk.t, 6)  # candump stamps are whole µs
