@@ -388,8 +388,10 @@ def _drive_frame(codec: Codec, t: float, name: str, **signals) -> tuple[float, i
 
 
 def _heartbeat(codec: Codec, t: float, state: int, fault: int = 0, controller: int = 4) -> tuple:
-    return _drive_frame(codec, t, "Heartbeat", State=state, FaultCode=fault, Controller=controller, AliveCounter=0,
-                        RxCrcErrors=0, RxCounterErrors=0, RxLengthErrors=0, RxRangeErrors=0, RxUnknownFrames=0)
+    """A heartbeat with these fields and every other signal the DBC gives it at 0."""
+    others = {s.name: 0 for s in codec.message("Heartbeat").signals}
+    return _drive_frame(codec, t, "Heartbeat", **{**others, "State": state, "FaultCode": fault,
+                                                  "Controller": controller})
 
 
 def test_timeline_and_latency_of_a_constructed_session(tmp_path):

@@ -108,7 +108,11 @@ def test_a_faulting_run_shows_fault_and_emergency_when_latched(runs):
     fault = next(e for e in events if e["kind"] == "fault")
     reaction = next(e for e in events if e["kind"] == "state" and e["state"] == "FaultReactionActive")
     assert emergency["ErrorCodeName"] == "OverSpeed" and emergency["code_hex"] == "0x8400"
-    assert emergency["register_bits"] == ["generic"]
+    # CiA 301: bit 0 (generic) is set for every fault; the bits are those of the ErrorRegister signal
+    assert emergency["register_bits"][0] == "generic"
+    names = {0: "generic", 1: "current", 2: "voltage", 3: "temperature", 4: "communication", 5: "device profile",
+             7: "manufacturer"}
+    assert emergency["register_bits"] == [names[b] for b in range(8) if emergency["ErrorRegister"] >> b & 1]
     assert fault["fault"] == "OverSpeed"
     # the log's first frame is at drive time 0 in lockstep: the emergency arrives in the slice after the
     # drive latched the fault (DriveTimeMs), together with the heartbeat that leaves OperationEnabled
