@@ -41,22 +41,22 @@ def worst_case_bits(dlc: np.ndarray, extended: np.ndarray, remote: np.ndarray) -
 
 
 def _header_bits(arb_id: np.ndarray, extended: bool, remote: bool, dlc: np.ndarray) -> np.ndarray:
-    """(n, k) bits from SOF to the DLC field, MSB first."""
+    """(k, n) bits from SOF to the DLC field, MSB first (row k: bit k of every frame)."""
     n = arb_id.size
 
     def bits(value: np.ndarray, width: int) -> np.ndarray:
-        shifts = np.arange(width - 1, -1, -1, dtype=np.uint32)
-        return ((value[:, None].astype(np.uint32) >> shifts) & 1).astype(np.uint8)
+        shifts = np.arange(width - 1, -1, -1, dtype=np.uint32)[:, None]
+        return ((value[None, :].astype(np.uint32) >> shifts) & 1).astype(np.uint8)
 
-    zero = np.zeros((n, 1), np.uint8)
-    one = np.ones((n, 1), np.uint8)
+    zero = np.zeros((1, n), np.uint8)
+    one = np.ones((1, n), np.uint8)
     rtr = one if remote else zero
     if extended:
-        cols = [zero, bits(arb_id >> 18, 11), one, one, bits(arb_id & 0x3FFFF, 18), rtr, zero, zero]
+        rows = [zero, bits(arb_id >> 18, 11), one, one, bits(arb_id & 0x3FFFF, 18), rtr, zero, zero]
     else:
-        cols = [zero, bits(arb_id & 0x7FF, 11), rtr, zero, zero]
-    cols.append(bits(dlc.astype(np.uint32) & 0xF, 4))
-    return np.concatenate(cols, axis=1)
+        rows = [zero, bits(arb_id & 0x7FF, 11), rtr, zero, zero]
+    rows.append(bits(dlc.astype(np.uint32) & 0xF, 4))
+    return np.concatenate(rows, axis=0)
 
 
 def _crc15(columns: np.ndarray) -> np.ndarray:
@@ -76,11 +76,10 @@ def stuffable_bits(arb_id: np.ndarray, extended: bool, remote: bool, dlc: np.nda
 
     Bit-major (row k holds bit k of every frame) so that the bit-serial loops run over contiguous rows.
     """
-    head = _header_bits(arb_id, extended, remote, dlc)
+    columns = _header_bits(arb_id, extended, remote, dlc)
     if not remote and data.shape[1]:
-        body = np.unpackbits(np.ascontiguousarray(data, dtype=np.uint8), axis=1)
-        head = np.concatenate([head, body], axis=1)
-    columns = np.ascontiguousarray(head.T)
+        body = np.unpackbits(np.ascontiguousarray(data.T, dtype=np.uint8), axis=0)  # (8 · bytes, n)
+        columns = np.concatenate([columns, body], axis=0)
     return np.concatenate([columns, _crc15(columns)], axis=0)
 
 
