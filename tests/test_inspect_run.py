@@ -35,9 +35,11 @@ def _host(args: list[str], cwd: Path, timeout: float = 180) -> subprocess.Comple
 def runs(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("inspect_runs")
     jobs = {
-        "ok": ["run", str(CASE2), "--out", str(root / "ok"), "--log", str(root / "ok" / "run.log")],
+        "ok": ["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "ok"),
+               "--log", str(root / "ok" / "run.log")],
         # a 150 rad/s overspeed trip during the 200 rad/s step: the drive faults
-        "fault": ["run", str(CASE2), "--out", str(root / "fault"), "--log", str(root / "fault" / "run.log"),
+        "fault": ["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "fault"),
+                  "--log", str(root / "fault" / "run.log"),
                   "--set", "overspeed_trip_rad_s=150"],
     }
     with ThreadPoolExecutor(2) as pool:
