@@ -549,32 +549,33 @@ def test_load_series_stays_short_and_keeps_the_load():
 
 
 def test_a_foreign_dbc_and_exact_ids(tmp_path, capsys):
-    dbc = tmp_path / "ecu.dbc"
-    dbc.write_text('''VERSION ""
-BS_:
-BU_: ECU
-BO_ 2024 EcuStatus: 8 ECU
- SG_ Rpm : 0|16@1+ (0.25,0) [0|16383.75] "rpm" ECU
-BO_ 1 Other: 8 ECU
- SG_ X : 0|8@1+ (1,0) [0|255] "" ECU
-BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;
-BA_DEF_DEF_ "GenMsgCycleTime" 0;
-BA_ "GenMsgCycleTime" BO_ 2024 20;
-''', encoding="utf-8")
+    head = 'VERSION ""\nBS_:\nBU_: ECU\n'
+    cycle = 'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;\nBA_DEF_DEF_ "GenMsgCycleTime" 0;\n'
+    ecu = tmp_path / "ecu.dbc"  # an ECU's database: ids as they are on the bus
+    ecu.write_text(head + 'BO_ 2024 EcuStatus: 8 ECU\n SG_ Rpm : 0|16@1+ (0.25,0) [0|16383.75] "rpm" ECU\n'
+                   'BO_ 1 Other: 8 ECU\n SG_ X : 0|8@1+ (1,0) [0|255] "" ECU\n'
+                   + cycle + 'BA_ "GenMsgCycleTime" BO_ 2024 20;\n', encoding="utf-8")
+    node0 = tmp_path / "node0.dbc"  # written the drive's way: messages at node 0
+    node0.write_text(head + 'BO_ 1 Other: 8 ECU\n SG_ X : 0|8@1+ (1,0) [0|255] "" ECU\n', encoding="utf-8")
     lines = [f"({EPOCH + k * 0.02:.6f}) can0 7E8#{k % 256:02X}00000000000000" for k in range(50)]
-    lines += [f"({EPOCH + 1.0:.6f}) can0 041#0000000000000000"]  # 0x041: node 2 of id 0x001 if node-addressed
+    lines += [f"({EPOCH + 1.0:.6f}) can0 041#0000000000000000"]  # node 2 of id 0x001 under node addressing
     log = write_log(tmp_path / "ecu.log", lines)
-    assert main(["inspect", str(log), "--dbc", str(dbc), "--bitrate", "500000", "--json"]) == 0
-    rep = json.loads(capsys.readouterr().out)
+
+    def names(*args: str) -> dict:
+        assert main(["inspect", str(log), "--bitrate", "500000", "--json", *args]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    rep = names("--dbc", str(ecu))
     m = by_name(rep, "EcuStatus")
     assert m["cycle_ms"] == 20 and m["late"] == 0 and m["count"] == 50 and m["node"] is None
     assert rep["log"]["databases"] == ["ecu.dbc"]
     assert rep["bus_load"]["bitrate"] == 500_000 and rep["bus_load"]["bitrate_source"] == "--bitrate"
     assert rep["e2e"]["judged"] is False and rep["timeline"]["judged"] is False
-    # 0x041 is not in ecu.dbc; the drive's node addressing takes it for "Other" (0x001) of node 2, --exact-ids not
-    ids = {m["id"]: m["name"] for m in rep["messages"]}
-    assert ids["0x041"] == "Other"
-    assert main(["inspect", str(log), "--dbc", str(dbc), "--bitrate", "500000", "--exact-ids", "--json"]) == 0
-    rep = json.loads(capsys.readouterr().out)
+    # ecu.dbc has ids with node bits (0x7E8): it is matched exactly, 0x041 is not its 0x001
+    assert {m["id"]: m["name"] for m in rep["messages"]}["0x041"] is None
+    rep = names("--dbc", str(ecu), "--dbc", str(node0))
+    row = next(m for m in rep["messages"] if m["id"] == "0x041")
+    assert (row["name"], row["node"], row["database"]) == ("Other", 2, "node0.dbc")
+    rep = names("--dbc", str(ecu), "--dbc", str(node0), "--exact-ids")
     assert {m["id"]: m["name"] for m in rep["messages"]}["0x041"] is None
     assert rep["log"]["unknown_frames"] == 1

@@ -36,6 +36,7 @@ __all__ = [
     "e2e_crc",
     "load_databases",
     "node_and_base_id",
+    "uses_node_addressing",
 ]
 
 E2E_SIGNALS = ("Crc", "Counter")
@@ -84,6 +85,15 @@ def node_and_base_id(arb_id: int, extended: bool) -> tuple[int, int] | None:
     return (node, base) if node else None
 
 
+def uses_node_addressing(db: Database) -> bool:
+    """Whether ``db`` is written the drive's way: every message defined at node 0 (no node bits in its id).
+
+    Only such a database is matched with the drive's node addressing; any other (a vehicle's, an ECU's)
+    is matched by exact id.
+    """
+    return all(node_and_base_id(m.frame_id, bool(m.is_extended_frame)) is None for m in db.messages)
+
+
 def e2e_crc(message: DbcMessage, frame_id: int, payload: bytes) -> int:
     """The E2E CRC that ``payload`` of ``message`` sent at ``frame_id`` must carry (AUTOSAR E2E P01).
 
@@ -116,16 +126,22 @@ class KnownFrame:
 
 
 class MessageMatcher:
-    """Maps (arbitration id, extended) to DBC messages: the exact id first, then the drive's node addressing.
+    """Maps (arbitration id, extended) to DBC messages: the exact id first, then the drive's node addressing
+    for the databases that use it (:func:`uses_node_addressing`).
 
-    :param exact_only: do not try node addressing (for foreign databases whose ids must match exactly).
+    :param exact_only: never try node addressing.
     """
 
     def __init__(self, databases: list[tuple[str, Database]], exact_only: bool = False) -> None:
         self._exact: dict[tuple[int, bool], tuple[DbcMessage, str]] = {}
+        self._at_node0: dict[tuple[int, bool], tuple[DbcMessage, str]] = {}
         for label, db in databases:
+            node_addressed = uses_node_addressing(db)
             for message in db.messages:
-                self._exact.setdefault((message.frame_id, bool(message.is_extended_frame)), (message, label))
+                key = (message.frame_id, bool(message.is_extended_frame))
+                self._exact.setdefault(key, (message, label))
+                if node_addressed:
+                    self._at_node0.setdefault(key, (message, label))
         self._exact_only = exact_only
         self._cache: dict[tuple[int, bool], KnownFrame | None] = {}
         self.databases = databases
@@ -141,7 +157,7 @@ class MessageMatcher:
         elif not self._exact_only:
             split = node_and_base_id(*key)
             if split is not None:
-                hit = self._exact.get((split[1], key[1]))
+                hit = self._at_node0.get((split[1], key[1]))
                 if hit is not None:
                     found = KnownFrame(hit[0], hit[1], split[0])
         self._cache[key] = found
