@@ -11,6 +11,7 @@ Modules, one job each:
 - :mod:`.busload`: worst-case and actual-stuffing frame lengths, load over a sliding window;
 - :mod:`.timeline`: CiA 402 states, faults, emergencies, controller changes, parameter writes;
 - :mod:`.latency`: command → effect latencies;
+- :mod:`.drivefeed`: the drive's frames of a chunk turned into timeline and latency events, in log order;
 - :mod:`.inspector`: the pass that feeds them all;
 - :mod:`.report`: JSON (schema in docs/inspect.md) and text;
 - :mod:`.figures`: the PNG figures (matplotlib imported only here);
