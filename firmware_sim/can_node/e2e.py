@@ -12,6 +12,7 @@ SWS_E2E_00082/00083/00075/00076) and the AUTOSAR SWS CRC known answers. Everythi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -91,8 +92,17 @@ def e2e_p01_crc(data_id: int, payload: bytes) -> int:
         raise ConfigError(f"E2E Data ID must be 0..0xFFFF, got {data_id:#x}")
     if len(payload) < 2:
         raise ConfigError(f"E2E Profile 1 payload needs at least 2 bytes (CRC, counter), got {len(payload)}")
-    crc = _crc8(_TABLE_1D, bytes((data_id & 0xFF, data_id >> 8)), 0x00, 0x00)
-    return _crc8(_TABLE_1D, bytes(payload[1:]), crc, 0x00)
+    crc = _data_id_crc(data_id)
+    table = _TABLE_1D
+    for byte in payload[1:]:
+        crc = table[crc ^ byte]
+    return crc
+
+
+@functools.lru_cache(maxsize=4096)
+def _data_id_crc(data_id: int) -> int:
+    """CRC register after the Data ID's low and high byte (start 0x00): the same for every frame of an id."""
+    return _crc8(_TABLE_1D, bytes((data_id & 0xFF, data_id >> 8)), 0x00, 0x00)
 
 
 def read_counter(payload: bytes) -> int:
