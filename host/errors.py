@@ -7,6 +7,7 @@ Every user-facing failure derives from :class:`HostError`, so command-line tools
      +-- HostError
          +-- ScenarioError (also a ValueError)
          +-- TimeSeriesError (also a ValueError)
+         +-- UsageError (the command line is wrong: exit status 2)
 """
 
 from __future__ import annotations
@@ -67,4 +68,16 @@ class TimeSeriesError(HostError, ValueError):
     Example scenarios:
     - a signal the requested metrics need (e.g. ``T_e`` for the phase lag) is absent;
     - signals of different lengths, or a time axis that is not increasing.
+    """
+
+
+class UsageError(HostError):
+    """The command line asks for something contradictory or invalid (exit status 2, like argparse).
+
+    The message names the argument, e.g. ``--gains paper-table conflicts with --set gains=equations``.
+
+    Example scenarios:
+    - the same drive setting given twice with different values (``--gains`` and ``--set gains=``);
+    - a ``--set`` value of the wrong type or out of range;
+    - ``--log`` (one file) with several controllers.
     """

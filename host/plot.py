@@ -1,14 +1,13 @@
-"""PNG plots of runs: speed with its reference, and i_q with i_q* (what a person looks at first)."""
+"""PNG plots of runs: speed with its reference, and i_q with i_q* (what a person looks at first).
+
+A long run is plotted from a decimated envelope (:class:`host.series_io.PlotEnvelope`).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 
@@ -18,6 +17,11 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
 
     With ``zoom`` = (t0, t1) a second column shows that interval enlarged (an event).
     """
+    import matplotlib  # here, not at import: `pmsm-host --help` must not pay for matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     cols = 2 if zoom else 1
     fig, axes = plt.subplots(3, cols, figsize=(7 * cols, 8), sharex="col", squeeze=False)
     for c in range(cols):

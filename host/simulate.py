@@ -1,28 +1,75 @@
-"""Offline simulation: a scenario run on the firmware + plant with no bus, as fast as possible."""
+"""Offline simulation: a scenario run on the firmware + plant with no bus, as fast as possible.
+
+The run advances in chunks (1 s of drive time), so memory does not grow with the scenario's length:
+each chunk's inputs are computed from the scenario, run, handed to the ``sinks`` (a file writer, a
+plot envelope) and dropped, except the samples inside the scenario's metric windows, which the
+metrics need at full rate. The protections of the drive act as over CAN: a latched fault ends the
+run with :class:`DriveFaultError` naming it.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from itertools import pairwise
+from typing import Protocol
 
 import numpy as np
 
 from firmware_sim.config import DriveCfg
 from firmware_sim.drive import Drive, NoiseCfg, PlantShift
-from firmware_sim.errors import ConfigError
+from firmware_sim.mcu import layout
 from firmware_sim.mcu.layout import LOG_COLUMNS
 from host.analysis.evaluate import evaluate
 from host.errors import HostError
-from host.scenario import Scenario, base_load_torque, drive_overrides, speed_reference
+from host.scenario import Scenario, base_load_torque, speed_reference
+from host.settings import resolve_settings
 
 SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
 """Time series of a run (SI units). ``omega`` is the true rotor speed, ``omega_meas`` the drive's."""
 
+CHUNK_S = 1.0
+"""Drive time run per call of the compiled loop (s)."""
+
+FAULT_NAMES = ("None", "OverCurrent", "OverSpeed", "DcLinkOverVoltage", "DcLinkUnderVoltage", "CommandTimeout",
+               "InternalOverrun", "PlantDiverged")
+"""Fault codes (firmware_sim.mcu.layout.FAULT_*) by the names of the DBC's value table."""
+
+_COLUMN = {key: LOG_COLUMNS.index(key) for key in SERIES_KEYS}
+
+
+def fault_name(code: int) -> str:
+    """The DBC's name of a fault code."""
+    return FAULT_NAMES[code] if 0 <= code < len(FAULT_NAMES) else f"fault code {code}"
+
+
+class DriveFaultError(HostError):
+    """The drive's protections latched a fault during the run (the same faults as over CAN).
+
+    Example scenarios:
+    - ``--set overcurrent_trip_a=1`` trips OverCurrent at the first step;
+    - a scenario that asks for more speed than ``overspeed_trip_rad_s``.
+    """
+
+    def __init__(self, code: int, t_s: float) -> None:
+        self.code = code
+        self.t_s = t_s
+        super().__init__(f"the drive tripped with fault {fault_name(code)} at t = {t_s:.4f} s; the run is not valid")
+
+
+class SeriesSink(Protocol):
+    """Receives the run's series chunk by chunk."""
+
+    def add(self, chunk: Mapping[str, np.ndarray]) -> None: ...
+
 
 @dataclass(frozen=True)
 class SimResult:
-    """One run: what was run, the per-tick time series and the metrics."""
+    """One run: what was run, the series and the metrics.
+
+    ``series`` is every tick of the run when ``simulate(keep="all")`` (the default), or only the
+    ticks inside the metric windows with ``keep="windows"`` (long runs: the rest went to the sinks).
+    """
 
     scenario: Scenario
     controller: str
@@ -33,11 +80,7 @@ class SimResult:
 
 def drive_cfg_for(sc: Scenario, overrides: Mapping[str, object] | None = None) -> DriveCfg:
     """DriveCfg from the defaults, then the scenario's ``[drive]`` table, then ``overrides``."""
-    settings = {**drive_overrides(sc), **(overrides or {})}
-    try:
-        return replace(DriveCfg(), **settings)  # type: ignore[arg-type]
-    except (ConfigError, TypeError) as exc:
-        raise HostError(f"{sc.path}: drive settings: {exc}") from None
+    return resolve_settings(sc, overrides).cfg
 
 
 def build_drive(sc: Scenario, controller: str, cfg: DriveCfg) -> Drive:
@@ -61,22 +104,68 @@ def scenario_inputs(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return ref, rate, load
 
 
-def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | None = None) -> SimResult:
-    """Run ``sc`` with ``controller`` offline; returns the series and the scenario's metrics."""
+def _window_mask(sc: Scenario, t: np.ndarray) -> np.ndarray:
+    keep = np.zeros(t.shape, dtype=bool)
+    for w in sc.windows:
+        keep |= (t >= w.t_start_s - 1e-9) & (t <= w.t_end_s + 1e-9)
+    return keep
+
+
+def _segments(sc: Scenario, cfg: DriveCfg, n: int) -> list[tuple[int, int, int]]:
+    """(first tick, end tick, index of the parameter shift starting there or -1), at most CHUNK_S long."""
+    shifts = sorted(sc.param_shifts, key=lambda s: s.t_s)
+    starts = {min(n, int(round(s.t_s * cfg.tick_hz))): i for i, s in enumerate(shifts)}
+    chunk = max(1, int(round(CHUNK_S * cfg.tick_hz)))
+    cuts = sorted({0, n, *starts, *range(0, n, chunk)})
+    return [(a, b, starts.get(a, -1)) for a, b in pairwise(cuts)]
+
+
+def _fault_time(log: np.ndarray, drive: Drive) -> float:
+    """Time of the first tick from which the bridge stayed off (v_d = v_q = i_q* = 0 to the chunk's end)."""
+    off = (log[:, _COLUMN["v_d"]] == 0) & (log[:, _COLUMN["v_q"]] == 0) & (log[:, _COLUMN["i_q_ref"]] == 0)
+    on = np.flatnonzero(~off)
+    first_off = on[-1] + 1 if on.size else 0
+    return float(log[first_off, 0]) if first_off < len(log) else drive.time_s
+
+
+def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | None = None, *,
+             sinks: Sequence[SeriesSink] = (), keep: str = "all",
+             progress: Callable[[float], None] | None = None) -> SimResult:
+    """Run ``sc`` with ``controller`` offline; returns the series and the scenario's metrics.
+
+    ``overrides`` are command-line drive settings (defaults < scenario ``[drive]`` < these).
+    ``sinks`` receive every tick, chunk by chunk. ``keep`` is ``"all"`` (the result holds every tick)
+    or ``"windows"`` (only the ticks the metrics need: bounded memory for any length).
+    ``progress`` is called with the drive seconds of each chunk done.
+    Raises DriveFaultError if a protection trips (the sinks have the run up to then).
+    """
+    if keep not in ("all", "windows"):
+        raise ValueError(f"keep must be 'all' or 'windows', got {keep!r}")
     cfg = drive_cfg_for(sc, overrides)
     drive = build_drive(sc, controller, cfg)
     n = int(round(sc.duration_s * cfg.tick_hz))
-    t = np.arange(n) * cfg.T_s
-    ref, rate, load = scenario_inputs(sc, t)
     shifts = sorted(sc.param_shifts, key=lambda s: s.t_s)
-    bounds = [0, *(min(n, int(round(s.t_s * cfg.tick_hz))) for s in shifts), n]
-    logs = []
-    for i, (a, b) in enumerate(pairwise(bounds)):
-        if i > 0:
-            s = shifts[i - 1]
+    kept: list[dict[str, np.ndarray]] = []
+    for a, b, shift in _segments(sc, cfg, n):
+        if shift >= 0:
+            s = shifts[shift]
             drive.set_plant_shift(PlantShift(R_s=s.R_s, L=s.L, psi_f=s.psi_f, J=s.J, B=s.B))
-        if b > a:
-            logs.append(drive.run(b - a, ref[a:b], rate[a:b], load[a:b], log=True))
-    log = np.concatenate(logs) if logs else np.zeros((0, len(LOG_COLUMNS)))
-    series = {key: np.ascontiguousarray(log[:, LOG_COLUMNS.index(key)]) for key in SERIES_KEYS}
+        if b == a:
+            continue
+        t = np.arange(a, b) * cfg.T_s
+        ref, rate, load = scenario_inputs(sc, t)
+        log = drive.run(b - a, ref, rate, load, log=True)
+        chunk = {key: log[:, col] for key, col in _COLUMN.items()}
+        for sink in sinks:
+            sink.add(chunk)
+        sel = slice(None) if keep == "all" else _window_mask(sc, chunk["t"])
+        part = {key: np.ascontiguousarray(v[sel]) for key, v in chunk.items()}
+        if part["t"].size:
+            kept.append(part)
+        if drive.fault != layout.FAULT_NONE:
+            raise DriveFaultError(drive.fault, _fault_time(log, drive))
+        if progress is not None:
+            progress((b - a) * cfg.T_s)
+    series = ({key: np.concatenate([p[key] for p in kept]) for key in SERIES_KEYS} if kept
+              else {key: np.zeros(0) for key in SERIES_KEYS})
     return SimResult(sc, controller, cfg, series, evaluate(sc, series))
