@@ -510,32 +510,35 @@ def speed_reference(sc: Scenario, t: np.ndarray | float) -> tuple[np.ndarray, np
 
     0 before the first event. A step (ramp_s = 0) changes ω* at t_s with rate 0 (no impulse);
     a ramp moves linearly from the previous reference to the target over [t_s, t_s + ramp_s).
-    Right-continuous: at an event time the new value (and the new rate) applies.
+    Right-continuous: at an event time the new value (and the new rate) applies. Vectorised over
+    the events (a binary search per time), so scenarios with many events stay fast.
     """
     t = np.asarray(t, dtype=float)
-    ref = np.zeros(t.shape)
-    rate = np.zeros(t.shape)
-    prev = 0.0
-    for ev in sc.speed:
-        after = t >= ev.t_s
-        ref[after] = ev.target_rad_s
-        rate[after] = 0.0
-        if ev.ramp_s > 0:
-            slope = (ev.target_rad_s - prev) / ev.ramp_s
-            ramp = after & (t < ev.t_s + ev.ramp_s)
-            ref[ramp] = prev + slope * (t[ramp] - ev.t_s)
-            rate[ramp] = slope
-        prev = ev.target_rad_s
+    if not sc.speed:
+        return np.zeros(t.shape), np.zeros(t.shape)
+    starts = np.array([ev.t_s for ev in sc.speed])
+    targets = np.array([ev.target_rad_s for ev in sc.speed])
+    ramps = np.array([ev.ramp_s for ev in sc.speed])
+    prevs = np.concatenate([[0.0], targets[:-1]])
+    idx = np.searchsorted(starts, t, side="right") - 1
+    active = idx >= 0
+    i = np.clip(idx, 0, None)
+    elapsed = t - starts[i]
+    ramping = active & (ramps[i] > 0) & (elapsed < ramps[i])
+    slope = np.divide(targets[i] - prevs[i], ramps[i], out=np.zeros(t.shape), where=ramps[i] > 0)
+    ref = np.where(active, np.where(ramping, prevs[i] + slope * elapsed, targets[i]), 0.0)
+    rate = np.where(ramping, slope, 0.0)
     return ref, rate
 
 
 def base_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
     """Piecewise-constant base load torque (N·m) from the load steps; 0 before the first."""
     t = np.asarray(t, dtype=float)
-    out = np.zeros(t.shape)
-    for st in sc.load_steps:
-        out[t >= st.t_s] = st.torque_nm
-    return out
+    if not sc.load_steps:
+        return np.zeros(t.shape)
+    starts = np.array([st.t_s for st in sc.load_steps])
+    torques = np.concatenate([[0.0], [st.torque_nm for st in sc.load_steps]])
+    return torques[np.searchsorted(starts, t, side="right")]
 
 
 def sine_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:

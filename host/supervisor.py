@@ -15,7 +15,9 @@ log time stamp of scenario time zero, so ``pmsm-host analyze`` can rebuild the r
 from __future__ import annotations
 
 import json
+import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,11 +28,50 @@ from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import Codec, Decoded, FrameError
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from host.errors import HostError
+from host.limits import check_drive_limits
 from host.scenario import Scenario
-from host.simulate import scenario_inputs
+from host.simulate import FAULT_NAMES, scenario_inputs
 
-FAULT_NAMES = ("None", "OverCurrent", "OverSpeed", "DcLinkOverVoltage", "DcLinkUnderVoltage", "CommandTimeout",
-               "InternalOverrun", "PlantDiverged")
+RX_ERROR_SIGNALS = ("RxCrcErrors", "RxCounterErrors", "RxLengthErrors", "RxRangeErrors", "RxUnknownFrames")
+"""The drive's receive-error counters in its heartbeat: a rise while the host plays means it refused our frames."""
+
+READBACK = {"current_limit_a": 0x0001, "speed_limit_rad_s": 0x0004, "tick_hz": 0x0010,
+            "speed_loop_divider": 0x0011, "v_dc_v": 0x0012}
+"""Parameters read from the drive at bring-up (the drive owns them; the meta records what it said)."""
+
+
+class LogWriteError(HostError):
+    """Writing the log failed (disk full, I/O error); the message names the file."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A scenario's commands per 1 ms slice, computed before bring-up (the run must not wait for the host).
+
+    ``ref`` (rad/s, rounded to the DBC's 0.001), ``rate`` (rad/s², whole), ``load`` (N·m) per slice;
+    ``sine_k`` the slice where the sinusoidal load starts (-1: none); ``shifts`` parameter shifts by slice.
+    """
+
+    ref: np.ndarray
+    rate: np.ndarray
+    load: np.ndarray
+    sine_k: int
+    shifts: Mapping[int, object]
+    slice_s: float
+
+    @property
+    def slices(self) -> int:
+        return int(self.ref.size)
+
+
+def plan_profile(sc: Scenario, slice_s: float = 1e-3) -> Profile:
+    """Evaluate the scenario's profiles for every slice of the run (vectorised, fast for many events)."""
+    n = int(round(sc.duration_s / slice_s))
+    t = np.arange(n) * slice_s
+    ref, rate, load = scenario_inputs(sc, t)
+    return Profile(ref=np.round(ref, 3), rate=np.round(rate), load=load,
+                   sine_k=int(round(sc.sine_load.t_s / slice_s)) if sc.sine_load is not None else -1,
+                   shifts={int(round(s.t_s / slice_s)): s for s in sc.param_shifts}, slice_s=slice_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,9 +97,6 @@ class SupervisorCfg:
     def slice_s(self) -> float:
         return 1e-3
 
-
-_PROFILE_CHUNK = 10_000
-"""Slices of the profile evaluated at once (10 s at 1 ms)."""
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
 """Log formats that python-can both writes and reads back, so ``analyze`` can use them."""
@@ -115,10 +153,17 @@ class Supervisor:
         self.frames_logged = 0
         self.first_stamp: float | None = None
         self.rx_undecodable = 0
+        self.frames_received = 0
         self._seq = 0
         self._closed = False
         self._rt_deadline: float | None = None
         self.param_replies: dict[int, tuple[int, float]] = {}
+        self.t0: float | None = None
+        """Log time stamp of scenario time zero, set when playback starts (also for an interrupted run)."""
+        self.log_error: OSError | None = None
+        self.readback: dict[str, float] = {}
+        self._silent = False
+        self._rx_errors_base: dict[str, int] | None = None
 
     # --- logging and sending --------------------------------------------------------------------
     def _stamp(self) -> float:
@@ -128,7 +173,13 @@ class Supervisor:
         entry = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                             is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
                             data=msg.data, is_rx=is_rx, channel=self._log_channel)
-        self._writer.on_message_received(entry)
+        if self.log_error is not None:
+            return  # logging failed earlier: keep driving (bring-down must complete), stop writing
+        try:
+            self._writer.on_message_received(entry)
+        except OSError as exc:
+            self.log_error = exc
+            raise LogWriteError(f"{self.log_path}: cannot write the log: {exc}") from None
         if self.first_stamp is None:
             self.first_stamp = timestamp
         self.frames_logged += 1
@@ -157,12 +208,15 @@ class Supervisor:
         if decoded is not None and decoded.name in self._own:
             return None  # our own frame echoed back (udp_multicast does this)
         self._log(msg, timestamp, is_rx=True)
+        self.frames_received += 1
         if decoded is None:
             return None
         if decoded.name == "Heartbeat":
             self.heartbeat = decoded.signals
             self.state = State(int(decoded.signals["State"]))
             self.fault_code = int(decoded.signals["FaultCode"])
+            if self._rx_errors_base is None:
+                self._rx_errors_base = self.rx_error_counts()
         elif decoded.name == "ParamResponse":
             self.param_replies[int(decoded.signals["Index"])] = (int(decoded.signals["Status"]),
                                                                  float(decoded.signals["Value"]))
@@ -192,25 +246,40 @@ class Supervisor:
             msg = self.bus.recv(timeout=0.0)
 
     def _sync(self) -> None:
+        """One lockstep slice: SYNC, then every frame up to its BenchSyncDone.
+
+        Received frames are stamped with the drive time of the next BenchSyncDone (the end of the
+        slice they belong to, from the drive's own clock), so a late answer to an earlier, interrupted
+        SYNC keeps its own time. Whatever ends the wait (an answer, a time-out, a signal), every frame
+        received is logged.
+        """
         self._seq = (self._seq + 1) & 0xFFFF
         self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
         pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
-        while True:
-            msg = self.bus.recv(timeout=max(0.0, deadline - time.monotonic()))
-            if msg is None:
-                raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
-                                f"{self.cfg.reply_timeout_s} s: is it running with --pacing lockstep?")
-            decoded = self._decode(msg)
-            pending.append((msg, decoded))
-            if (isinstance(decoded, Decoded) and decoded.name == "BenchSyncDone"
-                    and int(decoded.signals["Sequence"]) == self._seq):
-                break
-        self.drive_time_s += self.cfg.slice_s
-        stamp = self._stamp()
-        for m, d in pending:
-            self._take(m, stamp, d)
-        self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
+        try:
+            while True:
+                msg = self.bus.recv(timeout=max(0.0, deadline - time.monotonic()))
+                if msg is None:
+                    self._silent = True
+                    raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
+                                    f"{self.cfg.reply_timeout_s:g} s: is it running with --pacing lockstep?")
+                decoded = self._decode(msg)
+                if isinstance(decoded, Decoded) and decoded.name == "BenchSyncDone":
+                    self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
+                    stamp = self._stamp()
+                    for m, d in pending:
+                        self._take(m, stamp, d)
+                    pending.clear()
+                    self._take(msg, stamp, decoded)
+                    if int(decoded.signals["Sequence"]) == self._seq:
+                        return
+                else:
+                    pending.append((msg, decoded))
+        finally:
+            stamp = self._stamp()
+            for m, d in pending:
+                self._take(m, stamp, d)
 
     def wait_for_state(self, wanted: State, max_slices: int) -> bool:
         """Advance until the drive reports ``wanted`` (True) or ``max_slices`` pass (False)."""
@@ -220,25 +289,47 @@ class Supervisor:
             self.advance(1)
         return self.state == wanted
 
-    def read_param(self, index: int) -> float:
-        """Read a drive parameter by index (ParamRequest/ParamResponse); raises HostError on refusal."""
+    def read_param(self, index: int, name: str = "") -> float:
+        """Read a drive parameter by index (ParamRequest/ParamResponse); raises HostError on refusal or silence."""
         self.param_replies.pop(index, None)
+        what = f"parameter {index:#06x}" + (f" ({name})" if name else "")
         self.send("ParamRequest", Op=1, Index=index, Value=0.0)
-        for _ in range(self._reply_slices(1)):
+        started = time.monotonic()
+        while time.monotonic() - started < self.cfg.reply_timeout_s:
             self.advance(1)
             if index in self.param_replies:
                 status, value = self.param_replies[index]
                 if status != 0:
-                    raise HostError(f"the drive refused to read parameter {index:#06x} (status {status})")
+                    raise HostError(f"the drive refused to read {what} (status {status})")
                 return value
-        raise HostError(f"the drive did not answer a read of parameter {index:#06x}")
+        self._silent = not self.frames_received
+        heard = (f"heard {self.frames_received} frames of node {self.cfg.node_id} but no answer" if self.frames_received
+                 else f"no frame of node {self.cfg.node_id} at all")
+        raise HostError(f"the drive did not answer a read of {what} within {time.monotonic() - started:.1f} s "
+                        f"({heard}): is pmsm-drive running on this interface and channel with --node-id "
+                        f"{self.cfg.node_id}?")
 
     # --- the run ----------------------------------------------------------------------------------
-    def bring_up(self, controller: str, gains: str = "equations") -> None:
-        """Check the drive's tick, select the controller and walk the CiA 402 states to operation enabled."""
-        tick_hz = int(round(self.read_param(0x0010)))
+    def bring_up(self, controller: str, gains: str = "equations", sc: Scenario | None = None,
+                 expect: Mapping[str, float] | None = None) -> None:
+        """Read the drive's settings, check them (and ``sc``'s speeds against its limit), select the
+        controller and walk the CiA 402 states to operation enabled.
+
+        ``expect`` maps settings of :data:`READBACK` to the values the run was set up for; a drive that
+        reports another value fails the bring-up (the meta records what the drive said, in ``readback``).
+        """
+        for key, index in READBACK.items():
+            self.readback[key] = self.read_param(index, key)
+        tick_hz = int(round(self.readback["tick_hz"]))
         if tick_hz != self.cfg.tick_hz:
             raise HostError(f"the drive ticks at {tick_hz} Hz, the host was set up for {self.cfg.tick_hz} Hz")
+        for key, wanted in (expect or {}).items():
+            have = self.readback[key]
+            if abs(have - float(wanted)) > 1e-4 * max(1.0, abs(float(wanted))):
+                raise HostError(f"the drive reports {key} = {have:g}, the run asks for {wanted:g}: start pmsm-drive "
+                                f"with --set {key}={wanted:g}, or drop the setting")
+        if sc is not None:
+            check_drive_limits(sc, self.readback["speed_limit_rad_s"])
         self.send("ControllerSelect", Controller=CONTROLLER_NAMES.index(controller),
                   GainSource=GAIN_SOURCES.index(gains))
         self.send("SpeedSetpoint", SpeedRef=0.0, AccelFeedForward=0)
@@ -252,6 +343,27 @@ class Supervisor:
             self.send("Command", Controlword=int(cw))
             if not self.wait_for_state(wanted, max_slices=self._reply_slices()):
                 raise HostError(f"the drive did not reach {wanted.name} (state {self._state_text()})")
+        if self.heartbeat.get("Controller") is not None:
+            self.readback["controller"] = CONTROLLER_NAMES[int(self.heartbeat["Controller"])]
+
+    def rx_error_counts(self) -> dict[str, int]:
+        """The drive's receive-error counters from its last heartbeat."""
+        return {k: int(self.heartbeat.get(k, 0)) for k in RX_ERROR_SIGNALS}
+
+    def refused_frames(self) -> dict[str, int]:
+        """Rise of each receive-error counter since the first heartbeat of this run (frames the drive refused)."""
+        if self._rx_errors_base is None:
+            return {}
+        now = self.rx_error_counts()
+        return {k: now[k] - self._rx_errors_base[k] for k in now if now[k] > self._rx_errors_base[k]}
+
+    def check_refusals(self) -> None:
+        """HostError if the drive refused any of the host's frames during this run."""
+        refused = self.refused_frames()
+        if refused:
+            what = ", ".join(f"{k} +{v}" for k, v in refused.items())
+            raise HostError(f"the drive refused frames of the host by t = {self.drive_time_s:.3f} s ({what}); "
+                            "the run did not do what the scenario asks")
 
     def _reply_slices(self, wall_factor: float = 1.0) -> int:
         return max(1, int(round(self.cfg.reply_timeout_s * wall_factor / self.cfg.slice_s)))
@@ -262,12 +374,15 @@ class Supervisor:
         fault = FAULT_NAMES[self.fault_code] if self.fault_code < len(FAULT_NAMES) else str(self.fault_code)
         return f"{self.state.name}, fault {fault}"
 
-    def play(self, sc: Scenario, progress: object | None = None) -> float:
-        """Play the scenario's speed and bench profiles slice by slice; returns t0 (log time of t = 0)."""
-        n = int(round(sc.duration_s / self.cfg.slice_s))
-        shifts = {int(round(s.t_s / self.cfg.slice_s)): s for s in sc.param_shifts}
-        sine_k = int(round(sc.sine_load.t_s / self.cfg.slice_s)) if sc.sine_load is not None else -1
-        t0 = self._stamp()
+    def play(self, sc: Scenario, progress: object | None = None, profile: Profile | None = None) -> float:
+        """Play the scenario's speed and bench profiles slice by slice; returns t0 (log time of t = 0).
+
+        ``profile`` (from :func:`plan_profile`, computed before bring-up) gives the commands per slice.
+        ``self.t0`` is set as playback starts, so an interrupted run's meta still has it.
+        """
+        profile = profile or plan_profile(sc, self.cfg.slice_s)
+        n = profile.slices
+        self.t0 = t0 = self._stamp()
         last_setpoint: tuple[float, int] | None = None
         last_setpoint_k = last_command_k = -10**9
         last_load = None
@@ -277,37 +392,45 @@ class Supervisor:
                   Seed=sc.noise.seed)
         amps = dict(sc.cogging.amplitudes_nm) if sc.cogging is not None else {}
         self.send("BenchCogging", Harmonic6Amp=amps.get(6, 0.0), Harmonic12Amp=amps.get(12, 0.0))
+        ref, rate, load, sine_k = profile.ref.tolist(), profile.rate.tolist(), profile.load.tolist(), profile.sine_k
         for k in range(n):
-            j = k % _PROFILE_CHUNK
-            if j == 0:  # the profile is evaluated a chunk at a time: memory stays flat on long runs
-                t = np.arange(k, min(n, k + _PROFILE_CHUNK)) * self.cfg.slice_s
-                ref, rate, load = scenario_inputs(sc, t)
-            setpoint = (round(float(ref[j]), 3), int(round(float(rate[j]))))
+            setpoint = (ref[k], int(rate[k]))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
                 last_setpoint, last_setpoint_k = setpoint, k
             if k - last_command_k >= per_command:
                 self.send("Command", Controlword=int(Controlword.ENABLE_OPERATION))
                 last_command_k = k
-            if load[j] != last_load or k == sine_k:
+            if load[k] != last_load or k == sine_k:
                 sine = sc.sine_load if sc.sine_load is not None and k >= sine_k else None
-                self.send("BenchLoad", LoadTorque=float(load[j]),
+                self.send("BenchLoad", LoadTorque=load[k],
                           SineAmplitude=sine.amplitude_nm if sine else 0.0,
                           SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                           SinePhaseReset=int(k == sine_k))
-                last_load = load[j]
-            if k in shifts:
-                s = shifts[k]
-                self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f, JFactor=s.J, BFactor=s.B)
+                last_load = load[k]
+            shift = profile.shifts.get(k)
+            if shift is not None:
+                s = shift
+                self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f,  # type: ignore[attr-defined]
+                          JFactor=s.J, BFactor=s.B)  # type: ignore[attr-defined]
             self.advance(1)
             if progress is not None:
                 progress.update(1)  # type: ignore[attr-defined]
             if self.state is not None and self.state != State.OPERATION_ENABLED:
-                raise HostError(f"the drive left operation enabled at t = {t[j]:.3f} s: {self._state_text()}")
+                raise HostError(f"the drive left operation enabled at t = {k * self.cfg.slice_s:.3f} s: "
+                                f"{self._state_text()}")
+            self.check_refusals()
         return t0
 
     def bring_down(self) -> None:
-        """Quick stop (ramp to standstill), then disable voltage. Safe to call more than once."""
+        """Quick stop (ramp to standstill), then disable voltage. Safe to call more than once.
+
+        Completes even when logging has failed. A drive that never answered gets the disable-voltage
+        command without another wait for it.
+        """
+        if self._silent:
+            self.send("Command", Controlword=int(Controlword.DISABLE_VOLTAGE))
+            return
         if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
             self.send("Command", Controlword=int(Controlword.QUICK_STOP))
             self.wait_for_state(State.SWITCH_ON_DISABLED,
@@ -316,19 +439,64 @@ class Supervisor:
         self.advance(1)
 
     def write_meta(self, sc: Scenario, controller: str, t0: float | None, **extra: object) -> Path:
-        """Write the sidecar metadata that ``analyze`` reads."""
-        meta = {"scenario": str(sc.path), "scenario_name": sc.name, "controller": controller,
-                "node_id": self.cfg.node_id, "pacing": self.cfg.pacing, "t0": t0,
+        """Write the sidecar metadata that ``analyze`` reads, atomically (a temporary file, then rename)."""
+        meta = {"scenario": str(sc.path), "scenario_name": sc.name, "scenario_sha256": scenario_digest(sc),
+                "controller": controller, "node_id": self.cfg.node_id, "pacing": self.cfg.pacing, "t0": t0,
                 "t0_after_first_frame_s": (None if t0 is None or self.first_stamp is None
                                            else round(t0 - self.first_stamp, 6)),
-                "duration_s": sc.duration_s,
-                "slice_s": self.cfg.slice_s, **extra}
+                "duration_s": sc.duration_s, "slice_s": self.cfg.slice_s, "readback": self.readback,
+                "log_error": None if self.log_error is None else str(self.log_error), **extra}
         path = meta_path(self.log_path)
-        path.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            tmp.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp, path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise HostError(f"{path}: cannot write the run's meta file: {exc}") from None
         return path
 
     def close(self) -> None:
-        """Flush and close the log (idempotent)."""
-        if not self._closed:
-            self._closed = True
+        """Flush and close the log (idempotent); a text log never ends in a partial line."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
             self._writer.stop()
+        except OSError as exc:
+            self.log_error = self.log_error or exc
+        if self.log_error is not None:
+            drop_partial_line(self.log_path)
+
+
+def drop_partial_line(path: Path) -> None:
+    """Cut a text log (.log, .asc) after its last newline, so no reader sees a half-written frame."""
+    if path.suffix.lower() not in (".log", ".asc") or not path.is_file():
+        return
+    try:
+        with open(path, "r+b") as fh:
+            size = fh.seek(0, os.SEEK_END)
+            pos = size
+            while pos > 0:
+                step = min(4096, pos)
+                fh.seek(pos - step)
+                block = fh.read(step)
+                nl = block.rfind(b"\n")
+                if nl >= 0:
+                    pos = pos - step + nl + 1
+                    break
+                pos -= step
+            if pos < size:
+                fh.truncate(pos)
+    except OSError:
+        pass  # the file cannot even be truncated: nothing more can be done for it
+
+
+def scenario_digest(sc: Scenario) -> str | None:
+    """SHA-256 of the scenario file's bytes (``analyze`` uses it to detect a log of another scenario)."""
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(sc.path).read_bytes()).hexdigest()
+    except OSError:
+        return None

@@ -36,7 +36,7 @@ def parse_bus_option(text: str) -> tuple[str, object]:
 
 def add_bus_options(parser: argparse.ArgumentParser) -> None:
     """--bitrate and --bus-option KEY=VALUE (the interface and channel options differ per tool)."""
-    parser.add_argument("--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
+    parser.add_argument("-b", "--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
     parser.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
                         help="extra keyword argument for can.Bus (repeatable)")
 

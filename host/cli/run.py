@@ -1,7 +1,16 @@
-"""``pmsm-host run SCENARIO.toml``: play a scenario against a drive over CAN, log it, report metrics.
+"""``pmsm-host run SCENARIO``: play a scenario against a drive over CAN, log it, report metrics.
 
-With no --interface/--channel the drive runs embedded: in this process, on python-can's virtual bus,
-in lockstep. Otherwise any python-can interface: ``--interface socketcan --channel vcan0``.
+With no -i/--interface and -c/--channel the drive runs embedded: in this process, on python-can's
+virtual bus, in lockstep. Otherwise any python-can interface: ``-i socketcan -c vcan0``.
+
+Without --controller every controller the scenario lists runs, one after the other (each with its
+own log in <out>/<controller>/), overlaid in one plot. Drive settings: defaults < the scenario's
+[drive] < --set/--gains/--tick-hz. The embedded drive is built with them; an external drive is
+checked: the settings it reports over CAN must match, and the others must be left at their
+defaults (start pmsm-drive with --set for them). Before bring-up the scenario is checked against
+the DBC's signal ranges and the drive's speed limit; a frame of the host's that the drive refuses
+during the run fails it (the log is kept). SIGINT, SIGTERM and SIGHUP bring the drive down, keep the
+log and the meta file, and exit 130, 143 and 129.
 """
 
 from __future__ import annotations
@@ -12,106 +21,180 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-import can
-from tqdm import tqdm
+from firmware_sim.can_node.bus_options import add_bus_options
+from host.cli.options import (
+    add_controller_option,
+    add_gains_option,
+    add_scenario_argument,
+    add_set_option,
+    controllers_to_run,
+)
+from host.errors import HostError, UsageError
 
-from firmware_sim.can_node.bus_options import add_bus_options, open_bus
-from firmware_sim.can_node.pacing import PACINGS
-from firmware_sim.config import GAIN_SOURCES
-from host.analysis.canlog import analyze_log
-from host.cli.options import add_controller_option, add_set_option
-from host.embedded import EmbeddedDrive
-from host.errors import HostError
-from host.plot import plot_runs
-from host.report_text import metrics_table
-from host.scenario import Scenario, drive_overrides, load_scenario
-from host.series_io import write_series_csv
-from host.simulate import drive_cfg_for
-from host.supervisor import Supervisor, SupervisorCfg, check_log_suffix
+PACINGS = ("lockstep", "realtime")
+CHECKED_ON_EXTERNAL = ("tick_hz", "speed_loop_divider", "v_dc_v", "current_limit_a")
+"""Settings an external drive reports over CAN (compared with the run's); ``gains`` is sent with the controller."""
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run a scenario against a drive over CAN (embedded by default)",
-                       description=__doc__)
-    p.add_argument("scenario", type=Path, help="scenario TOML file")
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_argument(p)
     add_controller_option(p)
-    p.add_argument("--gains", choices=GAIN_SOURCES, default="equations", help="PTASMSC gain source")
-    p.add_argument("--interface", "-i", default=None, help="python-can interface (default: embedded virtual bus)")
-    p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
+    add_gains_option(p)
+    p.add_argument("-i", "--interface", default=None, help="python-can interface (default: embedded virtual bus)")
+    p.add_argument("-c", "--channel", default=None, help="channel, e.g. vcan0")
     add_bus_options(p)
     p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (default 1)")
-    p.add_argument("--tick-hz", type=int, default=10_000, help="external drive's tick rate (checked over CAN)")
+    p.add_argument("--tick-hz", type=int, default=None,
+                   help="drive tick rate, same as --set tick_hz=N (embedded: built so; external: checked over CAN)")
     p.add_argument("--pacing", choices=PACINGS, default="lockstep", help="default lockstep")
     p.add_argument("--log", type=Path, default=None,
-                   help="log file; .log (candump, default), .asc or .blf (default <out>/run.log)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default out/<scenario>/<controller>-can)")
+                   help="log file; .log (candump, default), .asc or .blf (default <out>/run.log; one controller only)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default out/<scenario>/<controller>-can, or out/<scenario>/can for several)")
     add_set_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     p.set_defaults(func=_do_run)
 
 
-def _open_bus(args: argparse.Namespace, sc: Scenario, stack: ExitStack) -> tuple[can.BusABC, str]:
-    if (args.interface is None) != (args.channel is None):
-        raise HostError("give both --interface and --channel, or neither for the embedded drive")
-    if args.interface is None:
-        if args.pacing != "lockstep":  # checked before a drive thread is started for nothing
-            raise HostError("the embedded drive runs in lockstep; use --interface/--channel for real-time pacing")
-        cfg = drive_cfg_for(sc, dict(args.settings))
-        embedded = stack.enter_context(EmbeddedDrive(cfg, node_id=args.node_id, controller=args.controller))
-        return embedded.host_bus, "virtual0"
-    if args.settings or drive_overrides(sc):
-        ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
-        print(f"warning: drive settings {', '.join(ignored)} are not sent to an external drive; "
-              "start pmsm-drive with --set for them", file=sys.stderr)
-    bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
-    stack.callback(bus.shutdown)
-    return bus, str(args.channel)
-
-
 def _do_run(args: argparse.Namespace) -> int:
-    sc = load_scenario(args.scenario)
+    from host.limits import check_bus_ranges
+    from host.plot import plot_runs
+    from host.report_text import metrics_table
+    from host.scenario import load_scenario
+    from host.scenario_library import find_scenario
+    from host.settings import command_line_settings, resolve_settings
+    from host.supervisor import check_log_suffix, plan_profile
+
     if not 1 <= args.node_id <= 31:
-        raise HostError(f"--node-id must be 1..31, got {args.node_id}")
-    out = args.out or Path("out") / sc.name / f"{args.controller}-can"
-    log_path = args.log or out / "run.log"
-    check_log_suffix(log_path)  # before the bus is opened and the run is played
-    tick_hz = drive_cfg_for(sc, dict(args.settings)).tick_hz if args.interface is None else args.tick_hz
-    cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=tick_hz)
-    with ExitStack() as stack:
-        bus, channel = _open_bus(args, sc, stack)
-        sup = Supervisor(bus, log_path, cfg, log_channel=channel)
-        t0 = None
-        failed = True
-        try:
-            sup.bring_up(args.controller, args.gains)
-            slices = int(round(sc.duration_s / cfg.slice_s))
-            with tqdm(total=slices, desc=f"{sc.name} {args.controller}", unit="ms", disable=None,
-                      file=sys.stderr, leave=False) as bar:
-                t0 = sup.play(sc, progress=bar)
-            failed = False
-        finally:
-            try:
-                sup.bring_down()
-            except HostError as exc:
-                if not failed:
-                    raise
-                # the run already failed: report that error, not the one of bringing the drive down
-                print(f"warning: could not bring the drive down: {exc}", file=sys.stderr)
-            finally:
-                sup.close()
-                sup.write_meta(sc, args.controller, t0, gains=args.gains, frames=sup.frames_logged,
-                               complete=t0 is not None)
-    offset = None if t0 is None or sup.first_stamp is None else round(t0 - sup.first_stamp, 6)
-    result = analyze_log(log_path, sc, args.node_id, t0, offset)
-    write_series_csv(out / "timeseries.csv", result.series)
-    plot_runs([(f"{args.controller} (CAN)", result.series)], out / "speed_iq.png",
-              f"{sc.name}: {args.controller} over CAN")
-    payload = {"scenario": sc.name, "controller": args.controller, "metrics": result.metrics}
-    (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+        raise UsageError(f"argument --node-id: must be 1..31, got {args.node_id}")
+    if (args.interface is None) != (args.channel is None):
+        raise UsageError("give both -i/--interface and -c/--channel, or neither for the embedded drive")
+    if args.interface is None and args.pacing != "lockstep":
+        raise UsageError("argument --pacing: the embedded drive runs in lockstep; use -i/-c for real-time pacing")
+    sc = load_scenario(find_scenario(args.scenario))
+    cli = command_line_settings(args.settings, {"gains": ("--gains", args.gains),
+                                                "tick_hz": ("--tick-hz", args.tick_hz)})
+    settings = resolve_settings(sc, cli)
+    if settings.cfg.tick_hz % 1000:
+        raise UsageError(f"argument --tick-hz: {settings.cfg.tick_hz} Hz is not a whole number of ticks per 1 ms slice")
+    if args.interface is not None:
+        unchecked = sorted(k for k, v in settings.source.items() if v != "default" and k not in
+                           (*CHECKED_ON_EXTERNAL, "gains"))
+        if unchecked:
+            origin = " / ".join(sorted({settings.source[k] for k in unchecked}))
+            raise HostError(f"drive settings {', '.join(unchecked)} (from the {origin}) "
+                            "cannot be set or checked on an external drive over CAN: start pmsm-drive with --set "
+                            "for them and leave them out of the run")
+    controllers = controllers_to_run(args.controller, sc.controllers)
+    single = args.controller is not None
+    if args.log is not None and not single:
+        raise UsageError("argument --log: names one file, but the scenario lists several controllers; give "
+                         "--controller too, or --out for one log per controller")
+    from firmware_sim.can_node.database import Codec
+
+    check_bus_ranges(sc, Codec(args.node_id))  # before any bus is opened
+    out = args.out or (Path("out") / sc.name / (f"{controllers[0]}-can" if single else "can"))
+    logs = {c: args.log or (out if single else out / c) / "run.log" for c in controllers}
+    for log in logs.values():
+        check_log_suffix(log)
+    profile = plan_profile(sc)  # before bring-up: the run must not wait for the host to compute it
+    runs, plotted = [], []
+    for controller in controllers:
+        folder = out if single else out / controller
+        result, frames = _run_one(args, sc, settings, controller, logs[controller], profile)
+        payload = {"scenario": sc.name, "controller": controller, "metrics": result.metrics}
+        folder.mkdir(parents=True, exist_ok=True)
+        from host.series_io import write_series_npz
+
+        write_series_npz(folder / "timeseries.npz", result.series)
+        (folder / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+        runs.append((payload, frames))
+        plotted.append((f"{controller} (CAN)", result.series))
+    plot_runs(plotted, out / "speed_iq.png", f"{sc.name}: {', '.join(controllers)} over CAN")
+    if single:
+        payload = runs[0][0]
+    else:
+        payload = {"scenario": sc.name, "runs": [{"controller": p["controller"], "metrics": p["metrics"]}
+                                                 for p, _ in runs]}
+        (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     if args.json:
         print(json.dumps(payload))
-    else:
-        print(f"{sc.name} with {args.controller} over CAN ({args.pacing}): {sup.frames_logged} frames logged to "
-              f"{log_path}; plot and metrics in {out}")
-        print(metrics_table(result.metrics))
+        return 0
+    for p, frames in runs:
+        print(f"{sc.name} with {p['controller']} over CAN ({args.pacing}): {frames} frames logged to "
+              f"{logs[p['controller']]}")
+        print(metrics_table(p["metrics"]))
+    print(f"plot: {out / 'speed_iq.png'}")
     return 0
+
+
+def _run_one(args: argparse.Namespace, sc, settings, controller: str, log_path: Path, profile):
+    """Bring a drive up, play, bring it down (always), write the meta; returns (log analysis, frames)."""
+    from tqdm import tqdm
+
+    from firmware_sim.can_node.bus_options import open_bus
+    from host.analysis.canlog import analyze_log
+    from host.embedded import EmbeddedDrive
+    from host.supervisor import Supervisor, SupervisorCfg
+
+    cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=settings.cfg.tick_hz)
+    with ExitStack() as stack:
+        if args.interface is None:
+            embedded = stack.enter_context(EmbeddedDrive(settings.cfg, node_id=args.node_id, controller=controller))
+            bus, channel = embedded.host_bus, "virtual0"
+            expect: dict[str, float] = {}
+        else:
+            bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
+            stack.callback(bus.shutdown)
+            channel = str(args.channel)
+            expect = {k: getattr(settings.cfg, k) for k in CHECKED_ON_EXTERNAL[1:]
+                      if settings.source[k] != "default"}
+        sup = Supervisor(bus, log_path, cfg, log_channel=channel)
+        failed: BaseException | None = None
+        try:
+            sup.bring_up(controller, settings.cfg.gains, sc=sc, expect=expect)
+            with tqdm(total=profile.slices, desc=f"{sc.name} {controller}", unit="ms", disable=None,
+                      file=sys.stderr, leave=False) as bar:
+                sup.play(sc, progress=bar, profile=profile)
+        except BaseException as exc:
+            failed = exc
+            raise
+        finally:
+            try:
+                _bring_down(sup, failed)
+            finally:
+                sup.close()
+                sup.write_meta(sc, controller, sup.t0, frames=sup.frames_logged,
+                               complete=failed is None and sup.log_error is None,
+                               ended_by=None if failed is None else type(failed).__name__,
+                               settings=settings.as_meta())
+    if sup.log_error is not None:
+        raise HostError(f"{log_path}: cannot write the log: {sup.log_error}")
+    sup.check_refusals()
+    offset = None if sup.t0 is None or sup.first_stamp is None else round(sup.t0 - sup.first_stamp, 6)
+    return analyze_log(log_path, sc, args.node_id, sup.t0, offset), sup.frames_logged
+
+
+def _bring_down(sup, failed: BaseException | None) -> None:
+    """Bring the drive down; if the run already failed, report a failure here as a warning, not instead.
+
+    A log that fails during the bring-down does not stop it: the supervisor stops logging after the
+    first write error, so the second attempt sends the remaining commands.
+    """
+    from host.supervisor import LogWriteError
+
+    for attempt in range(2):
+        try:
+            sup.bring_down()
+            return
+        except LogWriteError as exc:
+            failed = failed or exc
+            if attempt == 1:
+                raise
+        except (HostError, OSError) as exc:
+            if failed is None:
+                raise
+            print(f"warning: could not bring the drive down cleanly: {exc}", file=sys.stderr)
+            return
