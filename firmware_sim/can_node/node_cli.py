@@ -1,4 +1,4 @@
-"""``pmsm-drive --interface I --channel C [--node-id N] [--pacing realtime|lockstep]``: the drive process."""
+"""``pmsm-drive -i I -c C [--node-id N] [--pacing realtime|lockstep]``: the drive process."""
 
 from __future__ import annotations
 
@@ -8,23 +8,23 @@ import sys
 import threading
 from dataclasses import replace
 
-from firmware_sim.can_node.bus_options import add_bus_options, open_bus
-from firmware_sim.can_node.node import DriveNode, NodeCfg
-from firmware_sim.can_node.pacing import PACINGS, PacingCfg, serve
-from firmware_sim.cli_options import add_set_option
-from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
-from firmware_sim.drive import Drive
-from firmware_sim.errors import ConfigError
+from firmware_sim.can_node.bus_options import add_bus_options
+from firmware_sim.cli_options import add_set_option, version_text
+from firmware_sim.config import CONTROLLER_NAMES
+
+PACINGS = ("lockstep", "realtime")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pmsm-drive",
+        usage="pmsm-drive [-h] [--version] -i INTERFACE -c CHANNEL [options]\n       pmsm-drive bench [-h] [options]",
         description="The emulated PMSM drive as a CAN node (any python-can interface). "
-        "`pmsm-drive bench` measures the compiled tick instead.")
-    p.add_argument("--interface", "-i", required=True, help="python-can interface: socketcan, virtual, "
+        "`pmsm-drive bench --help`: measure the compiled tick instead.")
+    p.add_argument("--version", action="version", version=version_text("pmsm-drive"))
+    p.add_argument("-i", "--interface", required=True, help="python-can interface: socketcan, virtual, "
                    "udp_multicast, slcan, ...")
-    p.add_argument("--channel", "-c", required=True, help="channel, e.g. vcan0")
+    p.add_argument("-c", "--channel", required=True, help="channel, e.g. vcan0")
     add_bus_options(p)
     p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
     p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
@@ -38,11 +38,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def node_main(argv: list[str]) -> int:
-    """Run the drive node until SIGINT/SIGTERM (or --duration); returns the exit status."""
+    """Run the drive node until SIGINT/SIGTERM/SIGHUP (or --duration); returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.time_scale > 0:
-        parser.error(f"--time-scale must be > 0, got {args.time_scale}")
+        parser.error(f"argument --time-scale: must be > 0, got {args.time_scale}")
+    from firmware_sim.can_node.bus_options import open_bus
+    from firmware_sim.can_node.node import DriveNode, NodeCfg
+    from firmware_sim.can_node.pacing import PacingCfg, serve
+    from firmware_sim.config import DriveCfg
+    from firmware_sim.drive import Drive
+    from firmware_sim.errors import ConfigError
+
     try:
         cfg = replace(DriveCfg(), **dict(args.settings))
         node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
@@ -50,8 +57,14 @@ def node_main(argv: list[str]) -> int:
         parser.error(str(exc))
     bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     if args.duration is not None:
         timer = threading.Timer(args.duration, stop.set)
         timer.daemon = True  # a signal must still end the process before the duration is up

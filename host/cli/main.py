@@ -66,13 +66,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _broken_pipe() -> int:
     """stdout was closed by the reader (``| head``): quiet exit, as coreutils do."""
+    import contextlib
     import os
 
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-    except OSError:
-        pass
+    with contextlib.suppress(OSError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 141  # 128 + SIGPIPE
 
 

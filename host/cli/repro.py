@@ -8,8 +8,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from firmware_sim.config import CONTROLLER_NAMES
 from host.errors import HostError
-from host.report import DEFAULT_CONTROLLERS, build_report
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cases", nargs="+", metavar="NAME", default=None,
                    help="scenario names (file stems in scenarios/; default: all)")
     p.add_argument("--controllers", nargs="+", metavar="NAME", default=None,
-                   help=f"controllers (default: {' '.join(DEFAULT_CONTROLLERS)})")
+                   help=f"controllers (default: all, {' '.join(CONTROLLER_NAMES)})")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help=f"worker processes (default: all cores, {os.cpu_count()} here)")
     p.add_argument("--scenarios", type=Path, default=None, metavar="DIR",
@@ -45,6 +45,8 @@ def _command(args: argparse.Namespace) -> str:
 def _do_repro(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise HostError(f"--jobs must be >= 1, got {args.jobs}")
+    from host.report import build_report
+
     res = build_report(args.out, cases=args.cases, controllers=args.controllers, jobs=args.jobs,
                        scenario_dir=args.scenarios, progress=not args.no_progress, command=_command(args))
     counts = ", ".join(f"{n} {s}" for s, n in sorted(res.verdict_counts.items()))
