@@ -48,7 +48,7 @@ def logged_run(tmp_path_factory) -> dict:
     """``pmsm-host run case2_step`` (embedded) and ``pmsm-host analyze`` of its log."""
     out = tmp_path_factory.mktemp("interop")
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        assert host_main(["run", str(CASE2), "--out", str(out), "--json"]) == 0
+        assert host_main(["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(out), "--json"]) == 0
         assert host_main(["analyze", str(out / "run.log"), "--out", str(out / "analyzed")]) == 0
     with open(out / "analyzed" / "analyzed_timeseries.csv", newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))

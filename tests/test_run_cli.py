@@ -27,8 +27,8 @@ def _host(args: list[str], cwd: Path, timeout: float = 120) -> subprocess.Comple
 def successes(tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
     root = tmp_path_factory.mktemp("cli_ok")
     jobs = {
-        "run": ["run", str(CASE2), "--out", str(root / "run"), "--json"],
-        "simulate": ["simulate", str(CASE2), "--out", str(root / "sim"), "--json"],
+        "run": ["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "run"), "--json"],
+        "simulate": ["simulate", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "sim"), "--json"],
     }
     with ThreadPoolExecutor(len(jobs)) as pool:
         futures = {k: pool.submit(_host, v, root) for k, v in jobs.items()}

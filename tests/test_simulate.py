@@ -70,8 +70,10 @@ def test_simulate_cli_writes_series_plot_and_json(tmp_path):
 
 
 def test_simulate_cli_drive_settings_override(tmp_path):
-    fast = _cli("simulate", str(CASE2), "--json", "--out", str(tmp_path / "a"), "--set", "current_limit_a=35")
-    slow = _cli("simulate", str(CASE2), "--json", "--out", str(tmp_path / "b"), "--set", "current_limit_a=15")
+    fast = _cli("simulate", str(CASE2), "--controller", "ptasmsc-v2",
+                "--json", "--out", str(tmp_path / "a"), "--set", "current_limit_a=35")
+    slow = _cli("simulate", str(CASE2), "--controller", "ptasmsc-v2",
+                "--json", "--out", str(tmp_path / "b"), "--set", "current_limit_a=15")
     t_fast = json.loads(fast.stdout)["metrics"]["rise_time_s"]
     t_slow = json.loads(slow.stdout)["metrics"]["rise_time_s"]
     assert t_slow > 2 * t_fast  # less current, proportionally slower acceleration

@@ -11,6 +11,7 @@ from those resolutions (see ``_tolerances``).
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -292,7 +293,8 @@ def test_asc_and_blf_logs_work_and_analyze_gives_the_same_metrics(can_runs, tmp_
     assert got["metrics"] == pytest.approx(want["metrics"], abs=1e-9)
     # the run command itself with --log run<suffix>: it analyses its own log at the end
     cli_log = tmp_path / "cli" / f"run{suffix}"
-    rc = host_main(["run", str(SCENARIOS / "case2_step.toml"), "--out", str(tmp_path / "cli"), "--log", str(cli_log),
+    rc = host_main(["run", str(SCENARIOS / "case2_step.toml"), "--controller", "ptasmsc-v2",
+                   "--out", str(tmp_path / "cli"), "--log", str(cli_log),
                     "--json"])
     out, err = capsys.readouterr()
     assert rc == 0, err
@@ -329,13 +331,18 @@ metrics = ["tracking_std_rad_s"]
 _CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) virtual0 ([0-9A-F]{3})#([0-9A-F]{16}) [RT]$")
 
 
-def test_ctrl_c_brings_the_drive_down_and_leaves_a_complete_log(tmp_path):
+@pytest.mark.parametrize(("signum", "status", "said"), [(signal.SIGINT, 130, "interrupted"),
+                                                      (signal.SIGTERM, 143, "SIGTERM"),
+                                                      (signal.SIGHUP, 129, "SIGHUP")])
+def test_a_signal_brings_the_drive_down_and_leaves_a_complete_analysable_log(tmp_path, signum, status, said):
+    """Issue 9 items 7 and 8: SIGTERM and SIGHUP as SIGINT; the interrupted run's log and meta stay usable."""
     toml = tmp_path / "long.toml"
     toml.write_text(LONG_SCENARIO, encoding="utf-8")
     load_scenario(toml)  # the scenario itself is valid
     out = tmp_path / "out"
     log = out / "run.log"
-    proc = subprocess.Popen([str(PMSM_HOST), "run", str(toml), "--out", str(out)], cwd=tmp_path,
+    proc = subprocess.Popen([str(PMSM_HOST), "run", str(toml), "--controller", "ptasmsc-v2", "--out", str(out)],
+                            cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30
@@ -344,15 +351,15 @@ def test_ctrl_c_brings_the_drive_down_and_leaves_a_complete_log(tmp_path):
             time.sleep(0.05)
         time.sleep(1.0)
         assert proc.poll() is None, "the 30 s run ended by itself"
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == status, stderr
     assert "Traceback" not in stderr
-    assert "interrupted" in stderr
+    assert said in stderr
     # the log is complete: every line is a whole candump line and python-can reads them all
     text = log.read_text(encoding="ascii")
     assert text.endswith("\n")
@@ -369,6 +376,17 @@ def test_ctrl_c_brings_the_drive_down_and_leaves_a_complete_log(tmp_path):
     assert {d.name for m, d in named[last_dv + 1:] if not m.is_rx} <= {"BenchSync"}
     # the meta file says the run is incomplete
     meta = json.loads(meta_path(log).read_text(encoding="utf-8"))
-    assert meta["complete"] is False and meta["t0"] is None
+    assert meta["complete"] is False and meta["t0"] is not None  # playback had started
+    # frames are stamped slice by slice from the drive's clock: telemetry stamps strictly increase
+    speed_stamps = [m.timestamp for m, d in named if d is not None and d.name == "TelemetrySpeed"]
+    assert all(b > a for a, b in itertools.pairwise(speed_stamps))
+    # and analyze reads what the log covers (the window past the interrupt is reported, not a crash)
+    done = subprocess.run([str(PMSM_HOST), "analyze", str(log), "--json", "--out", str(tmp_path / "an")],
+                          capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in done.stderr
+    assert "not strictly increasing" not in done.stderr
+    assert done.returncode == 1 and "does not cover" in done.stderr, done.stderr
+    analysed = json.loads(done.stdout)
+    assert analysed["coverage"]["samples"] > 500 and analysed["coverage"]["windows_not_covered"] == ["steady"]
     assert meta["frames"] == len(frames)
     assert math.isclose(meta["duration_s"], 30.0)

@@ -222,7 +222,8 @@ class RunJob:
         emb.mkdir(exist_ok=True)
         self.emb_log = emb / "run.log"
         self.embedded = registry.add(Proc("host-embedded", [
-            PMSM_HOST, "run", CASE2, "--json", "--log", self.emb_log, "--out", emb], work))
+            PMSM_HOST, "run", CASE2, "--controller", "ptasmsc-v2",
+            "--json", "--log", self.emb_log, "--out", emb], work))
         self._thread = threading.Thread(target=self._catch, daemon=True, name="vcan-run-job")
         self._thread.start()
 
@@ -253,7 +254,8 @@ class RunJob:
         vout.mkdir(exist_ok=True)
         capture = Capture(self.registry, channel, self.work / "run_capture.log", filters=[node_filter(1)]).start()
         host = self.registry.add(Proc("host-run", [
-            PMSM_HOST, "run", CASE2, "--interface", "socketcan", "--channel", channel, "--pacing", "lockstep",
+            PMSM_HOST, "run", CASE2, "--controller", "ptasmsc-v2",
+            "--interface", "socketcan", "--channel", channel, "--pacing", "lockstep",
             "--log", vout / "run.log", "--out", vout, "--json"], self.work))
         try:
             param_request = Codec(1).frame_id("ParamRequest")
