@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench repro vcan-test clean
+.PHONY: demo test lint bench benchmarks repro vcan-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,15 +14,24 @@ $(STAMP): pyproject.toml
 
 ## demo: the main job on the embedded default (drive in-process on python-can's virtual bus, lockstep)
 demo: $(STAMP)
-	$(BIN)/pmsm-host run scenarios/case2_step.toml --controller ptasmsc-v2 --log out/demo/run.log --out out/demo
+	$(BIN)/pmsm-host run case2_step --controller ptasmsc-v2 --log out/demo/run.log --out out/demo
 
 ## test: lint and the whole test suite
-test: $(STAMP)
-	$(BIN)/ruff check .
+test: lint
 	$(BIN)/python -m pytest -q
+
+## lint: ruff over the whole tree
+lint: $(STAMP)
+	$(BIN)/ruff check .
 
 bench: $(STAMP)
 	$(BIN)/pmsm-drive bench
+
+## benchmarks: the host figures of the README (start-up, simulate output, analyze throughput)
+benchmarks: $(STAMP)
+	$(BIN)/python benchmarks/startup.py
+	$(BIN)/python benchmarks/simulate_output.py
+	$(BIN)/python benchmarks/analyze_throughput.py
 
 repro: $(STAMP)
 	$(BIN)/pmsm-host repro --out docs/repro
@@ -31,5 +40,8 @@ repro: $(STAMP)
 vcan-test: $(STAMP)
 	docker/with-vcan.sh $(abspath $(BIN))/python -m pytest -q tests/vcan
 
+## clean: the venv, outputs, caches (pytest, ruff, numba, __pycache__) and build output
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache .ruff_cache build dist *.egg-info
+	find . -path ./.git -prune -o \( -name __pycache__ -o -name '*.nbi' -o -name '*.nbc' \) -print \
+		| xargs rm -rf

@@ -298,6 +298,8 @@ def load_scenario(path: str | Path) -> Scenario:
         rd.fail(None, "no such file")
     except tomllib.TOMLDecodeError as exc:
         rd.fail(None, f"not valid TOML: {exc}")
+    except RecursionError:
+        rd.fail(None, "not a scenario: its TOML nests arrays or tables too deeply to read")
     except (OSError, UnicodeDecodeError) as exc:
         rd.fail(None, f"cannot read the file: {exc}")
     top = rd.table(raw, "", _TOP_KEYS, required=("duration_s",))

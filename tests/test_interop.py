@@ -14,7 +14,6 @@ across processes, inside a private network namespace.)
 from __future__ import annotations
 
 import contextlib
-import csv
 import functools
 import io
 import json
@@ -50,8 +49,9 @@ def logged_run(tmp_path_factory) -> dict:
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         assert host_main(["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(out), "--json"]) == 0
         assert host_main(["analyze", str(out / "run.log"), "--out", str(out / "analyzed")]) == 0
-    with open(out / "analyzed" / "analyzed_timeseries.csv", newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+    with np.load(out / "analyzed" / "analyzed_timeseries.npz") as data:
+        columns = {k: data[k] for k in data.files}
+    rows = [{k: repr(float(v[i])) for k, v in columns.items()} for i in range(columns["t"].size)]
     meta = json.loads((out / "run.log.meta.json").read_text(encoding="utf-8"))
     return {"dir": out, "log": out / "run.log", "rows": rows, "t0": meta["t0"]}
 

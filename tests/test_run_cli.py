@@ -89,7 +89,8 @@ def _error_cases(root: Path) -> dict[str, list[str]]:
         "malformed-scenario": ["run", str(root / "type.toml")],
         "interface-without-channel": ["run", s, "--interface", "virtual"],
         "no-such-interface": ["run", s, "--interface", "nosuch", "--channel", "x"],
-        "unsupported-log-suffix": ["run", str(root / "short.toml"), "--log", str(root / "run.txt"),
+        "unsupported-log-suffix": ["run", str(root / "short.toml"), "--controller", "pi", "--log",
+                                   str(root / "run.txt"),
                                    "--out", str(root / "out-txt")],
         "analyze-missing-log": ["analyze", str(root / "nosuch.log")],
         "analyze-missing-log-with-scenario": ["analyze", str(root / "nosuch.log"), "--scenario", s],
@@ -123,6 +124,8 @@ def test_user_errors_give_one_error_line_and_no_traceback(errors, case):
     assert len(err_lines) == 1, proc.stderr
     if case == "unknown-controller":  # argparse: usage, then "pmsm-host run: error: ...", status 2
         assert proc.returncode == 2 and "invalid choice: 'nosuch'" in err_lines[0]
+    elif case == "interface-without-channel":  # a usage error: status 2, as argparse gives
+        assert proc.returncode == 2 and "pmsm-host run: error:" in err_lines[0]
     else:
         assert proc.returncode == 1
         assert proc.stderr.strip() == err_lines[0] and err_lines[0].startswith("error: "), proc.stderr

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from host.scenario import load_scenario
@@ -58,15 +59,19 @@ def _cli(*args, cwd=ROOT):
 
 
 def test_simulate_cli_writes_series_plot_and_json(tmp_path):
-    proc = _cli("simulate", str(CASE2), "--controller", "ptsmc", "--out", str(tmp_path), "--json")
+    proc = _cli("simulate", str(CASE2), "--controller", "ptsmc", "--out", str(tmp_path), "--json", "--csv")
     assert proc.returncode == 0, proc.stderr
     payload = json.loads(proc.stdout)
     assert payload["scenario"] == "case2_step" and payload["controller"] == "ptsmc"
     assert len(payload["metrics"]) == 14 and payload["metrics"]["settling_time_s"] > 0
     assert (tmp_path / "speed_iq.png").stat().st_size > 10_000
+    keys = ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L"]
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0]
-    assert header.split(",") == ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q",
-                                 "T_e", "T_L"]
+    assert header.split(",") == keys
+    with np.load(tmp_path / "timeseries.npz") as data:  # the binary series: every tick, the same columns
+        assert sorted(data.files) == sorted(keys) and data["t"].size == 6000
+        csv_rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+        assert np.allclose(csv_rows[:, 2], data["omega"], rtol=1e-8)
 
 
 def test_simulate_cli_drive_settings_override(tmp_path):

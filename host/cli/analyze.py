@@ -43,6 +43,8 @@ def _read_meta(log: Path) -> dict:
         meta = json.loads(mp.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise HostError(f"{mp}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise HostError(f"{mp}: not a meta file of pmsm-host run (JSON nested too deeply)") from None
     if not isinstance(meta, dict):
         raise HostError(f"{mp}: not a meta file of pmsm-host run (a JSON object)")
     return meta

@@ -32,6 +32,8 @@ from host.cli.options import (
 from host.errors import HostError, UsageError
 
 PACINGS = ("lockstep", "realtime")
+MAX_SLICES = 43_200_000
+"""Longest run over CAN, in 1 ms slices (12 h: its per-slice profile, planned before bring-up, is < 1.1 GB)."""
 CHECKED_ON_EXTERNAL = ("tick_hz", "speed_loop_divider", "v_dc_v", "current_limit_a")
 """Settings an external drive reports over CAN (compared with the run's); ``gains`` is sent with the controller."""
 
@@ -99,6 +101,10 @@ def _do_run(args: argparse.Namespace) -> int:
     logs = {c: args.log or (out if single else out / c) / "run.log" for c in controllers}
     for log in logs.values():
         check_log_suffix(log)
+    slices = int(round(sc.duration_s / 1e-3))
+    if slices > MAX_SLICES:
+        raise HostError(f"{sc.path}: key 'duration_s': {sc.duration_s:g} s is longer than one run over CAN plays "
+                        f"({MAX_SLICES / 3.6e6:g} h: its profile is computed before bring-up); split the scenario")
     profile = plan_profile(sc)  # before bring-up: the run must not wait for the host to compute it
     runs, plotted = [], []
     for controller in controllers:
