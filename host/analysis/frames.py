@@ -146,14 +146,25 @@ def _python_can_blocks(path: Path) -> Iterator[FrameBlock]:
                 yield _block_from_rows(rows)
                 rows = []
     except (*errors, OSError) as exc:
-        raise LogFormatError(f"{path}: not a valid {path.suffix} log after {count} frames: "
-                             f"{type(exc).__name__}: {exc}") from None
+        raise LogFormatError(f"{path}: not a valid {path.suffix} log after {count} frames: {_reason(exc)}") from None
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:
             stop()
     if rows:
         yield _block_from_rows(rows)
+
+
+def _reason(exc: BaseException) -> str:
+    """What python-can's reader tripped over, in words rather than Python's."""
+    if isinstance(exc, UnicodeDecodeError):
+        return (f"byte {exc.object[exc.start]:#04x} at offset {exc.start} of a line is not text "
+                "(a binary file, or a log of another format?)")
+    if isinstance(exc, ValueError) and "unpack" in str(exc):
+        return "a line lacks the fields of a frame of this format"
+    if isinstance(exc, struct.error | EOFError):
+        return "the binary structure ends early or is corrupt (truncated or another format)"
+    return f"{type(exc).__name__}: {exc}"
 
 
 def _block_from_rows(rows: list[tuple[float, int, bool, int, bytes]]) -> FrameBlock:
