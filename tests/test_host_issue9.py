@@ -27,7 +27,7 @@ from host.embedded import EmbeddedDrive
 from host.errors import HostError, ScenarioError
 from host.scenario import load_scenario, speed_reference
 from host.simulate import drive_cfg_for, simulate
-from host.supervisor import Supervisor, SupervisorCfg, drop_partial_line, meta_path
+from host.supervisor import Supervisor, SupervisorCfg, meta_path
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
@@ -300,6 +300,8 @@ def test_item10_a_full_disk_still_brings_the_drive_down_and_names_the_log(tmp_pa
 
 
 def test_item10_the_log_is_cut_after_its_last_whole_line(tmp_path):
+    from host.supervisor import drop_partial_line
+
     log = tmp_path / "run.log"
     log.write_bytes(b"(1.000000) vcan0 021#0102030405060708 R\n(1.001000) vcan0 02")
     drop_partial_line(log)
