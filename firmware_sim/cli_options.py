@@ -1,11 +1,11 @@
-"""Command-line helpers shared by ``pmsm-drive`` and ``pmsm-host``: ``--set KEY=VALUE`` and ``--version``."""
+"""Command-line helpers shared by ``pmsm-drive`` and ``pmsm-host``: ``--set KEY=VALUE``, the bus options and
+``--version`` (standard library only, so that ``--help`` is fast)."""
 
 from __future__ import annotations
 
 import argparse
 import tomllib
 from dataclasses import fields
-from importlib import metadata
 
 from firmware_sim.config import GAIN_SOURCES, PRECISIONS, DriveCfg, drive_setting_names
 
@@ -16,11 +16,51 @@ _CHOICES = {"gains": GAIN_SOURCES, "precision": PRECISIONS}
 
 def version_text(prog: str) -> str:
     """``"<prog> <version>"``, the version from the installed package's metadata."""
+    from importlib import metadata  # here: importlib.metadata costs start-up time that --help need not pay
+
     try:
         version = metadata.version(DISTRIBUTION)
     except metadata.PackageNotFoundError:
         version = "unknown (not installed)"
     return f"{prog} {version}"
+
+
+class VersionAction(argparse.Action):
+    """``--version``: print ``"<prog> <version>"`` and exit (the version looked up only when asked)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, prog: str = "", **kwargs) -> None:
+        super().__init__(option_strings, dest=argparse.SUPPRESS, nargs=0, help="show the version and exit", **kwargs)
+        self.prog = prog
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(version_text(self.prog or parser.prog))
+        parser.exit()
+
+
+def parse_bus_option(text: str) -> tuple[str, object]:
+    """KEY=VALUE for python-can's bus constructor; numbers and true/false are converted."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    lowered = raw.lower()
+    if lowered in ("true", "false"):
+        return key, lowered == "true"
+    for cast in (int, float):
+        try:
+            return key, cast(raw)
+        except ValueError:
+            pass
+    return key, raw
+
+
+def add_bus_options(parser: argparse.ArgumentParser) -> None:
+    """-b/--bitrate and --bus-option KEY=VALUE, as python-can's tools name them (-i/-c are added per tool).
+
+    Here, not beside ``open_bus``, so that building a parser does not import python-can.
+    """
+    parser.add_argument("-b", "--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
+    parser.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
+                        help="extra keyword argument for can.Bus (repeatable)")
 
 
 def add_set_option(parser: argparse.ArgumentParser) -> None:

@@ -48,7 +48,8 @@ class LogWriteError(HostError):
 class Profile:
     """A scenario's commands per 1 ms slice, computed before bring-up (the run must not wait for the host).
 
-    ``ref`` (rad/s, rounded to the DBC's 0.001), ``rate`` (rad/s², whole), ``load`` (N·m) per slice;
+    ``ref`` (rad/s, rounded to the DBC's 0.001), ``rate`` (the slope sent with it, rad/s², whole),
+    ``load`` (N·m) per slice;
     ``sine_k`` the slice where the sinusoidal load starts (-1: none); ``shifts`` parameter shifts by slice.
     """
 
@@ -64,12 +65,25 @@ class Profile:
         return int(self.ref.size)
 
 
+MAX_SLOPE_RAD_S2 = 30_000.0
+"""|SpeedSetpoint.AccelFeedForward| the DBC allows (rad/s²)."""
+
+
 def plan_profile(sc: Scenario, slice_s: float = 1e-3) -> Profile:
-    """Evaluate the scenario's profiles for every slice of the run (vectorised, fast for many events)."""
+    """Evaluate the scenario's profiles for every slice of the run (vectorised, fast for many events).
+
+    The slope sent with each slice's reference is what the drive interpolates over the slice
+    (ref + slope·τ): on a ramp (rate not 0 at the slice's start or end) the secant to the next slice
+    start, so a ramp that starts or ends inside a slice is reproduced at the slice ends; otherwise (a
+    constant, or a step, whose secant would be an impulse) the profile's rate.
+    """
     n = int(round(sc.duration_s / slice_s))
-    t = np.arange(n) * slice_s
+    t = np.arange(n + 1) * slice_s  # + the start of the slice after the last
     ref, rate, load = scenario_inputs(sc, t)
-    return Profile(ref=np.round(ref, 3), rate=np.round(rate), load=load,
+    secant = np.diff(ref) / slice_s
+    ramping = (rate[:-1] != 0) | (rate[1:] != 0)
+    slope = np.where(ramping & (np.abs(secant) <= MAX_SLOPE_RAD_S2), secant, rate[:-1])
+    return Profile(ref=np.round(ref[:-1], 3), rate=np.round(slope), load=load[:-1],
                    sine_k=int(round(sc.sine_load.t_s / slice_s)) if sc.sine_load is not None else -1,
                    shifts={int(round(s.t_s / slice_s)): s for s in sc.param_shifts}, slice_s=slice_s)
 

@@ -148,12 +148,14 @@ def test_item2_a_host_frame_the_drive_refuses_mid_run_fails_the_run(tmp_path):
     with EmbeddedDrive(drive_cfg_for(sc)) as drive:
         sup = Supervisor(drive.host_bus, tmp_path / "run.log", SupervisorCfg())
         sup.bring_up("ptasmsc-v2", sc=sc)
-        drive.node.speed_limit = 50.0  # the drive now refuses the 100 rad/s setpoints (a range error)
-        with pytest.raises(HostError, match=r"refused frames of the host .*RxRangeErrors \+"):
+        good = sup.codec.encode("SpeedSetpoint", SpeedRef=0.0, AccelFeedForward=0)
+        crc = int(sup.codec.decode(good, e2e=False).signals["Crc"])
+        sup.send("SpeedSetpoint", SpeedRef=0.0, AccelFeedForward=0, Crc=crc ^ 0xFF)  # the drive refuses it
+        with pytest.raises(HostError, match=r"refused frames of the host .*RxCrcErrors \+"):
             sup.play(sc)
         sup.bring_down()
         sup.close()
-    assert sup.refused_frames()["RxRangeErrors"] >= 1
+    assert sup.refused_frames()["RxCrcErrors"] >= 1
 
 
 # --- 4. protections offline as over CAN ---------------------------------------------------------------

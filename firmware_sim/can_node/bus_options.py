@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
-
 import can
 
+from firmware_sim.cli_options import add_bus_options, parse_bus_option
 from firmware_sim.errors import DriveError
+
+__all__ = ["BusOpenError", "add_bus_options", "open_bus", "parse_bus_option"]
 
 
 class BusOpenError(DriveError):
@@ -16,29 +17,6 @@ class BusOpenError(DriveError):
     - ``--interface socketcan --channel vcan0`` on a kernel without vcan0;
     - a misspelt interface name, or a missing optional dependency of an interface.
     """
-
-
-def parse_bus_option(text: str) -> tuple[str, object]:
-    """KEY=VALUE for python-can's bus constructor; numbers and true/false are converted."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    lowered = raw.lower()
-    if lowered in ("true", "false"):
-        return key, lowered == "true"
-    for cast in (int, float):
-        try:
-            return key, cast(raw)
-        except ValueError:
-            pass
-    return key, raw
-
-
-def add_bus_options(parser: argparse.ArgumentParser) -> None:
-    """--bitrate and --bus-option KEY=VALUE (the interface and channel options differ per tool)."""
-    parser.add_argument("-b", "--bitrate", type=int, default=None, help="bit rate for interfaces that take one")
-    parser.add_argument("--bus-option", action="append", default=[], type=parse_bus_option, metavar="KEY=VALUE",
-                        help="extra keyword argument for can.Bus (repeatable)")
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None,

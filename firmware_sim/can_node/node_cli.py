@@ -9,7 +9,7 @@ import threading
 from dataclasses import replace
 
 from firmware_sim.can_node.bus_options import add_bus_options
-from firmware_sim.cli_options import add_set_option, version_text
+from firmware_sim.cli_options import VersionAction, add_set_option
 from firmware_sim.config import CONTROLLER_NAMES
 
 PACINGS = ("lockstep", "realtime")
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
         usage="pmsm-drive [-h] [--version] -i INTERFACE -c CHANNEL [options]\n       pmsm-drive bench [-h] [options]",
         description="The emulated PMSM drive as a CAN node (any python-can interface). "
         "`pmsm-drive bench --help`: measure the compiled tick instead.")
-    p.add_argument("--version", action="version", version=version_text("pmsm-drive"))
+    p.add_argument("--version", action=VersionAction, prog="pmsm-drive")
     p.add_argument("-i", "--interface", required=True, help="python-can interface: socketcan, virtual, "
                    "udp_multicast, slcan, ...")
     p.add_argument("-c", "--channel", required=True, help="channel, e.g. vcan0")

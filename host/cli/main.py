@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from firmware_sim.cli_options import version_text
+from firmware_sim.cli_options import VersionAction
 from firmware_sim.errors import DriveError
 from host.cli.signals import Terminated, exit_status, handle_termination
 from host.errors import HostError, UsageError
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pmsm-host", description="Host supervisor of the emulated PMSM drive: simulate, run over CAN, "
         "analyze logs, reproduce the paper.")
-    parser.add_argument("--version", action="version", version=version_text("pmsm-host"))
+    parser.add_argument("--version", action=VersionAction, prog="pmsm-host")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:

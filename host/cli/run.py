@@ -21,7 +21,7 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from firmware_sim.can_node.bus_options import add_bus_options
+from firmware_sim.cli_options import add_bus_options
 from host.cli.options import (
     add_controller_option,
     add_gains_option,
