@@ -17,13 +17,15 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
 
     With ``zoom`` = (t0, t1) a second column shows that interval enlarged (an event).
     """
-    import matplotlib  # here, not at import: `pmsm-host --help` must not pay for matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # here, not at import: `pmsm-host --help` must not pay for matplotlib; a Figure with the Agg canvas,
+    # not pyplot (no global figure registry, and pyplot's import is the slower part of a first plot)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     cols = 2 if zoom else 1
-    fig, axes = plt.subplots(3, cols, figsize=(7 * cols, 8), sharex="col", squeeze=False)
+    fig = Figure(figsize=(7 * cols, 8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, cols, sharex="col", squeeze=False)
     for c in range(cols):
         ax_w, ax_i, ax_t = axes[0, c], axes[1, c], axes[2, c]
         for k, (label, s) in enumerate(runs):
@@ -51,5 +53,4 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
