@@ -35,8 +35,8 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        simulate = [str(BIN / "pmsm-host"), "simulate", "case2_step", "--controller", "ptasmsc-v2", "--out",
-                    str(work / "sim")]
+        case2 = str(REPO / "scenarios" / "case2_step.toml")
+        simulate = [str(BIN / "pmsm-host"), "simulate", case2, "--controller", "ptasmsc-v2", "--out", str(work / "sim")]
         _wall(simulate, work)  # fills the numba cache
         figures = {}
         for name, argv, target in (("pmsm-host --help", [str(BIN / "pmsm-host"), "--help"], 0.3),

@@ -50,7 +50,8 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
         if c == 1:
             ax_w.set_title(f"zoom {zoom[0]:g}-{zoom[1]:g} s", fontsize=10)  # type: ignore[index]
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11 / cols, right=1 - 0.02 / cols, bottom=0.07, top=0.93, hspace=0.12,
+                        wspace=0.18)  # fixed margins: tight_layout would render the figure twice
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
