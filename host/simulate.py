@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from firmware_sim.config import DriveCfg
+from firmware_sim.core.faults import FAULT_NAMES
 from firmware_sim.drive import Drive, NoiseCfg, PlantShift
 from firmware_sim.mcu import layout
 from firmware_sim.mcu.layout import LOG_COLUMNS
@@ -31,9 +32,6 @@ SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref",
 CHUNK_S = 1.0
 """Drive time run per call of the compiled loop (s)."""
 
-FAULT_NAMES = ("None", "OverCurrent", "OverSpeed", "DcLinkOverVoltage", "DcLinkUnderVoltage", "CommandTimeout",
-               "InternalOverrun", "PlantDiverged")
-"""Fault codes (firmware_sim.mcu.layout.FAULT_*) by the names of the DBC's value table."""
 
 _COLUMN = {key: LOG_COLUMNS.index(key) for key in SERIES_KEYS}
 
