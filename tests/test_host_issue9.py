@@ -261,9 +261,9 @@ def test_item9_frames_received_while_a_sync_times_out_are_logged(tmp_path):
         from firmware_sim.can_node.database import Codec
 
         sup = Supervisor(host, tmp_path / "run.log", SupervisorCfg(reply_timeout_s=0.3))
-        beat = Codec(1).encode("Heartbeat", State=int(State.OPERATION_ENABLED), FaultCode=0, Controller=4,
-                               AliveCounter=1, RxCrcErrors=0, RxCounterErrors=0, RxLengthErrors=0,
-                               RxRangeErrors=0, RxUnknownFrames=0)
+        codec = Codec(1)
+        signals = {s.name: 0 for s in codec.message("Heartbeat").signals if s.name not in ("Crc", "Counter")}
+        beat = codec.encode("Heartbeat", **{**signals, "State": int(State.OPERATION_ENABLED)})
         other.send(beat)  # the drive's last heartbeat, then silence: no BenchSyncDone
         with pytest.raises(HostError, match="did not answer SYNC"):
             sup.advance(1)
