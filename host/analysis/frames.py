@@ -25,9 +25,14 @@ import numpy as np
 from host.errors import HostError
 
 BLOCK_FRAMES = 200_000
+BLOCK_BYTES = 8 << 20
+"""Bytes of a candump log read per block (~150k frames)."""
 
 # (timestamp) interface id#data  with an optional trailing direction / flags field
 _CANDUMP = re.compile(rb"\((\d+(?:\.\d*)?)\) +(\S+) +([0-9A-Fa-f]{1,8})#(R\d?|[0-9A-Fa-f]*)(?: +\S+)?\s*")
+_CANDUMP_LINE = re.compile(rb"^\((\d+(?:\.\d*)?)\) +\S+ +([0-9A-Fa-f]{1,8})#([0-9A-Fa-f]{0,16})(?: +\S+)?[ \t\r]*$",
+                           re.MULTILINE)
+"""One whole candump line, for the one-pass reader (anything else goes to the line-by-line reader)."""
 
 
 class LogFormatError(HostError):
@@ -61,35 +66,50 @@ def read_blocks(path: Path) -> Iterator[FrameBlock]:
 
 
 def _candump_blocks(path: Path) -> Iterator[FrameBlock]:
+    """Blocks of a candump log: one regex pass per block (C speed); a block with anything else (blank,
+    comment, remote or malformed lines) is read line by line, which names a malformed line."""
     line_no = 0
     with open(path, "rb") as fh:
         while True:
-            lines = fh.readlines(BLOCK_FRAMES * 40)
-            if not lines:
+            data = fh.read(BLOCK_BYTES)
+            if not data:
                 return
-            stamps, ids, datas = [], [], []
-            for raw in lines:
-                line_no += 1
-                if not raw.strip() or raw.startswith(b"#"):
-                    continue
-                m = _CANDUMP.fullmatch(raw)
-                if m is None and not raw.endswith(b"\n") and not fh.peek(1):
-                    continue  # a last line cut short (the writer was interrupted): not a frame
-                if m is None:
-                    raise LogFormatError(f"{path}: line {line_no} is not a candump frame "
-                                         f"'(time) interface id#data': {_shown(raw)}")
-                payload = m.group(4)
-                if payload[:1] in (b"R", b"r") or len(payload) % 2 or len(payload) > 16:
-                    if payload[:1] in (b"R", b"r"):
-                        continue  # remote frames carry no signals
-                    raise LogFormatError(f"{path}: line {line_no}: payload {payload.decode('ascii', 'replace')!r} "
-                                         "is not 0 to 8 whole bytes of hex")
-                stamps.append(m.group(1))
-                ids.append(m.group(3))
-                datas.append(payload)
-            if not stamps:
-                continue
-            yield _block_from_text(stamps, ids, datas)
+            if not data.endswith(b"\n"):
+                data += fh.readline()  # whole lines only
+            lines = data.count(b"\n") + (not data.endswith(b"\n"))
+            found = _CANDUMP_LINE.findall(data)
+            if len(found) == lines and data.endswith(b"\n") and not any(len(f[2]) % 2 for f in found):
+                if found:
+                    yield _block_from_text([f[0] for f in found], [f[1] for f in found], [f[2] for f in found])
+            else:
+                block = _parse_lines(path, data.splitlines(keepends=True), line_no, at_end=not fh.peek(1))
+                if block is not None:
+                    yield block
+            line_no += lines
+
+
+def _parse_lines(path: Path, raws: list[bytes], line_no: int, at_end: bool) -> FrameBlock | None:
+    stamps, ids, datas = [], [], []
+    for i, raw in enumerate(raws):
+        line_no += 1
+        if not raw.strip() or raw.startswith(b"#"):
+            continue
+        m = _CANDUMP.fullmatch(raw)
+        if m is None and at_end and i == len(raws) - 1 and not raw.endswith(b"\n"):
+            continue  # a last line cut short (the writer was interrupted): not a frame
+        if m is None:
+            raise LogFormatError(f"{path}: line {line_no} is not a candump frame "
+                                 f"'(time) interface id#data': {_shown(raw)}")
+        payload = m.group(4)
+        if payload[:1] in (b"R", b"r"):
+            continue  # remote frames carry no signals
+        if len(payload) % 2 or len(payload) > 16:
+            raise LogFormatError(f"{path}: line {line_no}: payload {payload.decode('ascii', 'replace')!r} "
+                                 "is not 0 to 8 whole bytes of hex")
+        stamps.append(m.group(1))
+        ids.append(m.group(3))
+        datas.append(payload)
+    return _block_from_text(stamps, ids, datas) if stamps else None
 
 
 def _shown(raw: bytes) -> str:
