@@ -61,11 +61,16 @@ def main(argv: list[str] | None = None) -> int:
         from firmware_sim.can_node.node_cli import node_main
 
         return node_main(argv)
-    except DriveError as exc:
+    except BrokenPipeError:
+        raise  # stdout closed by its reader: console_main exits quietly
+    except (DriveError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # a bug, not a user error: one line instead of a traceback
+        print(f"error: internal error {type(exc).__name__}: {exc} (a bug: please report it)", file=sys.stderr)
+        return 1
 
 
 def _quiet_broken_pipe() -> int:

@@ -16,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from host.errors import HostError
+from host.errors import HostError, UsageError
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -60,6 +60,10 @@ def _do_analyze(args: argparse.Namespace) -> int:
     from host.simulate import SERIES_KEYS
     from host.supervisor import scenario_digest
 
+    if args.node_id is not None and not 1 <= args.node_id <= 31:
+        raise UsageError(f"argument --node-id: must be 1..31, got {args.node_id}")
+    if args.log.is_dir():
+        raise HostError(f"{args.log}: is a folder, not a log file")
     if not args.log.is_file():
         raise HostError(f"{args.log}: no such log file")
     meta = _read_meta(args.log)
@@ -73,7 +77,7 @@ def _do_analyze(args: argparse.Namespace) -> int:
         raise ScenarioMismatchError(f"{args.log}: recorded with scenario {meta.get('scenario_name', '?')!r} "
                                     f"({meta.get('scenario')}), whose file differs from {sc.path}: give that "
                                     "scenario, or drop --scenario to use it")
-    node_id = args.node_id or int(meta.get("node_id", 1))
+    node_id = args.node_id if args.node_id is not None else int(meta.get("node_id", 1))
     out = args.out or args.log.parent
     duration_ticks = int(round(sc.duration_s * 1000))
     envelope = PlotEnvelope(SERIES_KEYS, duration_ticks)

@@ -61,6 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         print("interrupted" if not isinstance(exc, Terminated) else f"terminated by {exc.name}", file=sys.stderr)
         return exit_status(exc)
+    except Exception as exc:  # a bug, not a user error: one line, the traceback with --debug
+        if args.debug:
+            raise
+        print(f"error: internal error {type(exc).__name__}: {exc} (a bug: please report it with the output of "
+              f"--debug)", file=sys.stderr)
+        return 1
     return 1  # not reached: parser.error exits
 
 
