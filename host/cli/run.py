@@ -20,6 +20,7 @@ import json
 import sys
 from contextlib import ExitStack
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_sim.cli_options import add_bus_options
 from host.cli.options import (
@@ -30,6 +31,12 @@ from host.cli.options import (
     controllers_to_run,
 )
 from host.errors import HostError, UsageError
+
+if TYPE_CHECKING:  # imported where used: `pmsm-host --help` must not import python-can and numba
+    from host.analysis.canlog import LogAnalysis
+    from host.scenario import Scenario
+    from host.settings import Settings
+    from host.supervisor import Profile, Supervisor
 
 PACINGS = ("lockstep", "realtime")
 MAX_SLICES = 43_200_000
@@ -136,7 +143,8 @@ def _do_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_one(args: argparse.Namespace, sc, settings, controller: str, log_path: Path, profile):
+def _run_one(args: argparse.Namespace, sc: Scenario, settings: Settings, controller: str, log_path: Path,
+             profile: Profile) -> tuple[LogAnalysis, int]:
     """Bring a drive up, play, bring it down (always), write the meta; returns (log analysis, frames)."""
     from tqdm import tqdm
 
@@ -183,7 +191,7 @@ def _run_one(args: argparse.Namespace, sc, settings, controller: str, log_path: 
     return analyze_log(log_path, sc, args.node_id, sup.t0, offset), sup.frames_logged
 
 
-def _bring_down(sup, failed: BaseException | None) -> None:
+def _bring_down(sup: Supervisor, failed: BaseException | None) -> None:
     """Bring the drive down; if the run already failed, report a failure here as a warning, not instead.
 
     A log that fails during the bring-down does not stop it: the supervisor stops logging after the
