@@ -141,13 +141,19 @@ class Supervisor:
         Pacing and timing.
     log_channel : str
         Interface name written into candump logs.
+    codec : Codec, optional
+        The codec of an earlier session with the same drive: its E2E counters continue, so the drive
+        does not reject the first frames of this session as a counter jump (several controllers in
+        one ``run``).
     """
 
     def __init__(self, bus: can.BusABC, log_path: Path, cfg: SupervisorCfg | None = None,
-                 log_channel: str = "vcan0") -> None:
+                 log_channel: str = "vcan0", codec: Codec | None = None) -> None:
         self.bus = bus
         self.cfg = cfg or SupervisorCfg()
-        self.codec = Codec(self.cfg.node_id)
+        if codec is not None and codec.node_id != self.cfg.node_id:
+            raise HostError(f"codec of node {codec.node_id} handed to the supervisor of node {self.cfg.node_id}")
+        self.codec = codec or Codec(self.cfg.node_id)
         self.log_path = Path(log_path)
         check_log_suffix(self.log_path)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -359,13 +365,14 @@ class Supervisor:
                 raise HostError(f"the drive did not reach {wanted.name} (state {self._state_text()})")
         if self.heartbeat.get("Controller") is not None:
             self.readback["controller"] = CONTROLLER_NAMES[int(self.heartbeat["Controller"])]
+        self._rx_errors_base = self.rx_error_counts()  # refusals count from here (the heartbeat of the enable)
 
     def rx_error_counts(self) -> dict[str, int]:
         """The drive's receive-error counters from its last heartbeat."""
         return {k: int(self.heartbeat.get(k, 0)) for k in RX_ERROR_SIGNALS}
 
     def refused_frames(self) -> dict[str, int]:
-        """Rise of each receive-error counter since the first heartbeat of this run (frames the drive refused)."""
+        """Rise of each receive-error counter since the drive was enabled (frames of the run it refused)."""
         if self._rx_errors_base is None:
             return {}
         now = self.rx_error_counts()

@@ -531,7 +531,8 @@ def test_item18_no_drive_fails_in_about_the_time_it_says(tmp_path, pacing):
     elapsed = time.monotonic() - started
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     said = float(re.search(r"within (\d+(?:\.\d+)?) s", proc.stderr).group(1))
-    assert said == pytest.approx(5.0, abs=0.3) and elapsed < said + 3.0, (elapsed, proc.stderr)
+    # the time it says, not twice that (a second 5 s wait in the bring-down): start-up is in elapsed too
+    assert said == pytest.approx(5.0, abs=0.3) and elapsed < 2 * said, (elapsed, proc.stderr)
     assert "node 1" in proc.stderr
 
 
@@ -549,3 +550,17 @@ def test_item7_sigterm_of_a_waiting_run_exits_143(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 143 and "Traceback" not in err, err
     assert json.loads(meta_path(log).read_text())["ended_by"] == "Terminated"
+
+
+def test_item5_every_listed_controller_against_one_external_drive(tmp_path):
+    """Sessions follow each other on one drive: the E2E counters go on, so the drive takes the next
+    session's first frames (a fresh codec's counters would jump and the first SYNC be rejected)."""
+    sc = _scenario(tmp_path)
+    with EmbeddedDrive(drive_cfg_for(load_scenario(sc))) as drive:
+        rc, out, err = _quiet(["run", str(sc), "-i", "virtual", "-c", drive.channel, "--out", str(tmp_path / "o"),
+                               "--json"])
+    assert rc == 0, err
+    assert [r["controller"] for r in json.loads(out)["runs"]] == ["ptasmsc-v2", "pi-paper"]
+    metas = [json.loads(meta_path(tmp_path / "o" / c / "run.log").read_text()) for c in ("ptasmsc-v2", "pi-paper")]
+    assert [m["readback"]["controller"] for m in metas] == ["ptasmsc-v2", "pi-paper"]
+    assert all(m["complete"] for m in metas)

@@ -66,7 +66,8 @@ stop_drive() {  # $1: file for its exit status
 # 1. a drive process and a host process
 RUN_SCRIPT = NETNS_SETUP + r"""
 start_drive "$WORK/drive.err" || { echo "drive did not start" >&2; cat "$WORK/drive.err" >&2; exit 98; }
-timeout -s INT 240 "$BIN/pmsm-host" run "$SCENARIO" --interface udp_multicast --channel "$GROUP" --json \
+timeout -s INT 240 "$BIN/pmsm-host" run "$SCENARIO" --controller ptasmsc-v2 --interface udp_multicast \
+    --channel "$GROUP" --json \
     --out "$WORK/udp" > "$WORK/host.out" 2> "$WORK/host.err"
 echo $? > "$WORK/host.rc"
 stop_drive "$WORK/drive.rc"
@@ -181,7 +182,8 @@ def test_drive_and_host_processes_over_udp_multicast(tmp_path):
     env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "SCENARIO": str(CASE2), "WORK": str(tmp_path),
            "LOGGER": LOGGER}
     # the embedded run to compare with (virtual bus, in this namespace) while the processes run in theirs
-    embedded = subprocess.Popen([str(BIN / "pmsm-host"), "run", str(CASE2), "--json", "--out", str(tmp_path / "emb")],
+    embedded = subprocess.Popen([str(BIN / "pmsm-host"), "run", str(CASE2), "--controller", "ptasmsc-v2", "--json",
+                                 "--out", str(tmp_path / "emb")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _in_netns(argv, RUN_SCRIPT, env, tmp_path)

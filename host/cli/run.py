@@ -33,6 +33,7 @@ from host.cli.options import (
 from host.errors import HostError, UsageError
 
 if TYPE_CHECKING:  # imported where used: `pmsm-host --help` must not import python-can and numba
+    from firmware_sim.can_node.database import Codec
     from host.analysis.canlog import LogAnalysis
     from host.scenario import Scenario
     from host.settings import Settings
@@ -113,10 +114,11 @@ def _do_run(args: argparse.Namespace) -> int:
         raise HostError(f"{sc.path}: key 'duration_s': {sc.duration_s:g} s is longer than one run over CAN plays "
                         f"({MAX_SLICES / 3.6e6:g} h: its profile is computed before bring-up); split the scenario")
     profile = plan_profile(sc)  # before bring-up: the run must not wait for the host to compute it
+    codec = Codec(args.node_id)  # one for all sessions: E2E counters continue from one controller to the next
     runs, plotted = [], []
     for controller in controllers:
         folder = out if single else out / controller
-        result, frames = _run_one(args, sc, settings, controller, logs[controller], profile)
+        result, frames = _run_one(args, sc, settings, controller, logs[controller], profile, codec)
         payload = {"scenario": sc.name, "controller": controller, "metrics": result.metrics}
         folder.mkdir(parents=True, exist_ok=True)
         from host.series_io import write_series_npz
@@ -144,7 +146,7 @@ def _do_run(args: argparse.Namespace) -> int:
 
 
 def _run_one(args: argparse.Namespace, sc: Scenario, settings: Settings, controller: str, log_path: Path,
-             profile: Profile) -> tuple[LogAnalysis, int]:
+             profile: Profile, codec: Codec) -> tuple[LogAnalysis, int]:
     """Bring a drive up, play, bring it down (always), write the meta; returns (log analysis, frames)."""
     from tqdm import tqdm
 
@@ -165,7 +167,7 @@ def _run_one(args: argparse.Namespace, sc: Scenario, settings: Settings, control
             channel = str(args.channel)
             expect = {k: getattr(settings.cfg, k) for k in CHECKED_ON_EXTERNAL[1:]
                       if settings.source[k] != "default"}
-        sup = Supervisor(bus, log_path, cfg, log_channel=channel)
+        sup = Supervisor(bus, log_path, cfg, log_channel=channel, codec=codec)
         failed: BaseException | None = None
         try:
             sup.bring_up(controller, settings.cfg.gains, sc=sc, expect=expect)
