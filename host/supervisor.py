@@ -40,6 +40,10 @@ READBACK = {"current_limit_a": 0x0001, "speed_limit_rad_s": 0x0004, "tick_hz": 0
 """Parameters read from the drive at bring-up (the drive owns them; the meta records what it said)."""
 
 
+FIRST_SYNC_RESEND_S = 0.5
+"""Wall seconds after which the first SYNC of a session, unanswered, is sent once more."""
+
+
 class LogWriteError(HostError):
     """Writing the log failed (disk full, I/O error); the message names the file."""
 
@@ -183,6 +187,7 @@ class Supervisor:
         self.log_error: OSError | None = None
         self.readback: dict[str, float] = {}
         self._silent = False
+        self._synced = False
         self._rx_errors_base: dict[str, int] | None = None
 
     # --- logging and sending --------------------------------------------------------------------
@@ -277,9 +282,17 @@ class Supervisor:
         self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
         pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
+        # the session's first SYNC may be an E2E counter jump for a drive that served another session:
+        # rejected, after which the drive resynchronises; it is sent once more if no answer comes soon
+        resend_at = time.monotonic() + FIRST_SYNC_RESEND_S if not self._synced else None
         try:
             while True:
-                msg = self.bus.recv(timeout=max(0.0, deadline - time.monotonic()))
+                wait = deadline if resend_at is None else min(deadline, resend_at)
+                msg = self.bus.recv(timeout=max(0.0, wait - time.monotonic()))
+                if msg is None and resend_at is not None and time.monotonic() < deadline:
+                    resend_at = None
+                    self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
+                    continue
                 if msg is None:
                     self._silent = True
                     raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
@@ -293,6 +306,7 @@ class Supervisor:
                     pending.clear()
                     self._take(msg, stamp, decoded)
                     if int(decoded.signals["Sequence"]) == self._seq:
+                        self._synced = True
                         return
                 else:
                     pending.append((msg, decoded))
@@ -338,6 +352,8 @@ class Supervisor:
         ``expect`` maps settings of :data:`READBACK` to the values the run was set up for; a drive that
         reports another value fails the bring-up (the meta records what the drive said, in ``readback``).
         """
+        if self.cfg.pacing == "lockstep":
+            self._prime_e2e(controller, gains)
         for key, index in READBACK.items():
             self.readback[key] = self.read_param(index, key)
         tick_hz = int(round(self.readback["tick_hz"]))
@@ -366,6 +382,34 @@ class Supervisor:
         if self.heartbeat.get("Controller") is not None:
             self.readback["controller"] = CONTROLLER_NAMES[int(self.heartbeat["Controller"])]
         self._rx_errors_base = self.rx_error_counts()  # refusals count from here (the heartbeat of the enable)
+
+    def _prime_e2e(self, controller: str, gains: str) -> None:
+        """Send each E2E-protected message once with a harmless payload before the real ones.
+
+        A lockstep drive that served an earlier host session has not run since, so its E2E receivers
+        still expect that session's counters: the first frame of each message from this session is a
+        counter jump, rejected (and counted), after which the receiver resynchronises and takes the
+        next. These frames take that rejection; accepted instead (a fresh drive), they change nothing:
+        bridge off, zero setpoint and bench inputs, the controller about to be selected, a read.
+        ``BenchSync`` is not primed (a SYNC always advances time): the session's first SYNC is sent
+        again if its answer does not come at once (see :meth:`_sync`). The refusals happen before the
+        enable, from which :meth:`refused_frames` counts.
+        """
+        harmless: dict[str, dict[str, float | int]] = {
+            "Command": {"Controlword": int(Controlword.DISABLE_VOLTAGE)},
+            "SpeedSetpoint": {"SpeedRef": 0.0, "AccelFeedForward": 0},
+            "ControllerSelect": {"Controller": CONTROLLER_NAMES.index(controller),
+                                 "GainSource": GAIN_SOURCES.index(gains)},
+            "ParamRequest": {"Op": 1, "Index": READBACK["tick_hz"], "Value": 0.0},
+            "BenchLoad": {"LoadTorque": 0.0, "SineAmplitude": 0.0, "SineFrequency": 0.0, "SineEnable": 0,
+                          "SinePhaseReset": 0},
+            "BenchCogging": {"Harmonic6Amp": 0.0, "Harmonic12Amp": 0.0},
+            "BenchNoise": {"SpeedStd": 0.0, "CurrentStd": 0.0, "Seed": 0},
+            "BenchPlantShift": {"RsFactor": 1.0, "LFactor": 1.0, "PsiFactor": 1.0, "JFactor": 1.0, "BFactor": 1.0},
+        }
+        for name, signals in harmless.items():
+            if name in self.codec.message_names and self.codec.is_protected(name):
+                self.send(name, **signals)
 
     def rx_error_counts(self) -> dict[str, int]:
         """The drive's receive-error counters from its last heartbeat."""

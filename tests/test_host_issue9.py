@@ -564,3 +564,19 @@ def test_item5_every_listed_controller_against_one_external_drive(tmp_path):
     metas = [json.loads(meta_path(tmp_path / "o" / c / "run.log").read_text()) for c in ("ptasmsc-v2", "pi-paper")]
     assert [m["readback"]["controller"] for m in metas] == ["ptasmsc-v2", "pi-paper"]
     assert all(m["complete"] for m in metas)
+
+
+def test_a_second_host_process_runs_against_a_lockstep_drive_that_served_one(tmp_path):
+    """The drive's E2E receivers still expect the first session's counters (no slice ran since): the
+    supervisor's priming frames take the one rejection per message after which the drive resynchronises."""
+    from firmware_sim.can_node.database import Codec
+
+    sc = _scenario(tmp_path)
+    with EmbeddedDrive(drive_cfg_for(load_scenario(sc))) as drive:
+        for i in range(2):  # two codecs with counters from 0, as two host processes have
+            sup = Supervisor(drive.host_bus, tmp_path / f"run{i}.log", SupervisorCfg(), codec=Codec(1))
+            sup.bring_up("pi")
+            sup.play(load_scenario(sc))
+            sup.bring_down()
+            sup.close()
+            assert sup.refused_frames() == {}
