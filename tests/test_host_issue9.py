@@ -203,14 +203,14 @@ def test_item6_without_meta_t0_comes_from_the_log_and_matches_the_meta(case2_log
     meta = json.loads(meta_path(case2_log).read_text(encoding="utf-8"))
     with_meta = analyze_log(case2_log, sc, 1, meta["t0"], meta["t0_after_first_frame_s"])
     from_log = analyze_log(case2_log, sc, 1, None)
-    assert from_log.t0_rule == "log: first BenchNoise" and with_meta.t0_rule == "meta"
+    assert from_log.t0_rule == "log: first BenchNoise after enable" and with_meta.t0_rule == "meta"
     assert from_log.t0 == pytest.approx(meta["t0"], abs=1e-6)
     assert from_log.metrics == with_meta.metrics
     bare = tmp_path / "bare.log"
     bare.write_bytes(case2_log.read_bytes())
     rc, out, err = _quiet(["analyze", str(bare), "--scenario", str(CASE2), "--json", "--out", str(tmp_path)])
     assert rc == 0, err
-    assert json.loads(out)["t0_rule"] == "log: first BenchNoise"
+    assert json.loads(out)["t0_rule"] == "log: first BenchNoise after enable"
     assert json.loads((tmp_path / "metrics.json").read_text())["metrics"] == with_meta.metrics  # item 12: file
 
 

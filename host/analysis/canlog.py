@@ -13,8 +13,9 @@ Scenario time zero (``t0``), by the first rule that applies, reported as ``t0_ru
 
 1. ``"given"``: a log stamp given by the caller (``--t0``);
 2. ``"meta"``: the meta file's offset after the log's first frame (or its absolute ``t0``);
-3. ``"log: first BenchNoise"``: the stamp of the host's first ``BenchNoise`` frame, which the
-   supervisor sends at the instant playback starts;
+3. ``"log: first BenchNoise after enable"``: the stamp of the host's first ``BenchNoise`` frame
+   after the drive reported operation enabled, which the supervisor sends at the instant playback
+   starts;
 4. ``"log: first telemetry"``: the first ``TelemetrySpeed`` frame (a log without host frames).
 
 The analysis also checks that the log is of this scenario (the speed setpoints the host sent must
@@ -190,12 +191,23 @@ class LogAnalysis:
     coverage: dict[str, Any] = field(default_factory=dict)
 
 
-def _first_host_frame(path: Path, cls: _Classifier, name: str) -> float | None:
-    """Stamp of the first ``name`` frame of the node in the log (reads only as far as it must)."""
+def _playback_start(path: Path, cls: _Classifier) -> float | None:
+    """Stamp of the first ``BenchNoise`` frame after the drive reported operation enabled: the frame
+    the supervisor sends as playback starts (reads only as far as it must; None if there is none)."""
+    from firmware_sim.can_node.cia402 import State
+
+    enabled_at: float | None = None
     for block in read_blocks(path):
         by_name, _, _ = cls.split(block)
-        if name in by_name:
-            return float(by_name[name].t[0])
+        if enabled_at is None and "Heartbeat" in by_name:
+            beats = by_name["Heartbeat"]
+            on = cls.decode("Heartbeat", beats, "State") == int(State.OPERATION_ENABLED)
+            if on.any():
+                enabled_at = float(beats.t[on][0])
+        if enabled_at is not None and "BenchNoise" in by_name:
+            after = by_name["BenchNoise"].t[by_name["BenchNoise"].t >= enabled_at]
+            if after.size:
+                return float(after[0])
     return None
 
 
@@ -270,8 +282,8 @@ def analyze_log(path: Path, scenario: object, node_id: int, t0: float | None,
     elif t0 is not None:
         rule = t0_rule or "given"
     else:
-        t0 = _first_host_frame(path, cls, "BenchNoise")
-        rule = "log: first BenchNoise" if t0 is not None else "log: first telemetry"
+        t0 = _playback_start(path, cls)
+        rule = "log: first BenchNoise after enable" if t0 is not None else "log: first telemetry"
     stats = DecodedLog()
     cover = _Coverage(scenario, period)
     carry: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
