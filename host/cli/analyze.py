@@ -6,8 +6,8 @@ log or in --out. The log is streamed: memory stays bounded for any log size.
 Scenario time zero: --t0, else the meta file's (``<log>.meta.json``), else the stamp of the host's
 first BenchNoise frame after the drive is enabled (sent when playback starts), else the first
 telemetry frame; the rule used is printed and recorded. A log of another scenario fails (the meta's
-scenario hash, or the setpoints in the log against the scenario's reference). A log that does not cover a metric window (truncated,
-frames lost) fails with its coverage, after writing what it covers.
+scenario hash, or the setpoints in the log against the scenario's reference). A log that does not
+cover a metric window (truncated, frames lost) fails with its coverage, after writing what it covers.
 """
 
 from __future__ import annotations
