@@ -25,13 +25,13 @@ master-loss detection.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
 
 import can
 
 from firmware_sim.canopen_face import emcy as em
 from firmware_sim.canopen_face import nmt
 from firmware_sim.canopen_face import objects as ob
+from firmware_sim.canopen_face.bench_port import BENCH_NODE_MAX, BenchPort
 from firmware_sim.canopen_face.drive_objects import (
     CORE_PARAM_BASE,
     CORE_PARAM_OBJECTS,
@@ -47,7 +47,8 @@ from firmware_sim.canopen_face.pdo import PdoEngine, PdoLengthError
 from firmware_sim.canopen_face.profile import MODE_CSV, MODE_PV, SUPPORTED_MODES, profile_step, statusword_bits
 from firmware_sim.canopen_face.sdo import SdoServer
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
-from firmware_sim.core import DriveCore, Emergency, Event, State, StateChanged
+from firmware_sim.core import CoreCfg, DriveCore, Emergency, Event, State, StateChanged
+from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError
 
 NODE_ID_MIN, NODE_ID_MAX = 1, 127
@@ -71,13 +72,12 @@ class CanopenFace:
         1..127.
     lockstep : bool
         SYNC advances drive time (pacing ``lockstep``) or only triggers PDOs (``realtime``).
-    bench : callable, optional
-        ``bench(msg) -> bool``: the emulated bench's frame handler (True if the frame was one);
-        None ignores bench frames.
+    bench : BenchPort, optional
+        The emulated bench (``dbc/bench.dbc``); None: no bench frames are taken.
     """
 
     def __init__(self, bus: can.BusABC, core: DriveCore, node_id: int = 1, *, lockstep: bool = False,
-                 bench: Callable[[can.Message], bool] | None = None) -> None:
+                 bench: BenchPort | None = None) -> None:
         if not NODE_ID_MIN <= node_id <= NODE_ID_MAX:
             raise ConfigError(f"CANopen node id must be {NODE_ID_MIN}..{NODE_ID_MAX}, got {node_id}")
         self.bus = bus
@@ -104,10 +104,19 @@ class CanopenFace:
         self._speed_zero_since: int | None = None
         self._in_window_since: int | None = None
         self._pv_target_limited = False
+        self._connection_lost = False
         self._bind_objects()
         core.subscribe(self._on_event)
         self._apply_defaults_to_core()
         self._boot()
+
+    @classmethod
+    def for_drive(cls, bus: can.BusABC, drive: Drive, node_id: int = 1, *, lockstep: bool = False,
+                  core_cfg: CoreCfg | None = None, bench: bool = True) -> CanopenFace:
+        """A face with its own core over ``drive``; the bench (node ids 1..31) unless ``bench`` is false."""
+        core = DriveCore(drive, core_cfg or CoreCfg(), node_id=node_id)
+        port = BenchPort(core, node_id) if bench and node_id <= BENCH_NODE_MAX else None
+        return cls(bus, core, node_id, lockstep=lockstep, bench=port)
 
     # --- the object dictionary bound to the core ------------------------------------------------
     def _bind_objects(self) -> None:
@@ -134,6 +143,10 @@ class CanopenFace:
         for index, (param, factor) in CORE_PARAM_OBJECTS.items():
             s.add_getter(index, lambda p=param, f=factor: to_units(core.read_param(p), f))
         s.add_getter(0x1003, lambda: len(self.emcy.history))
+        for sub in range(1, em.HISTORY_DEPTH + 1):
+            s.add_getter(0x1003, lambda k=sub - 1: self.emcy.history[k] if k < len(self.emcy.history) else 0, sub)
+        for sub, name in enumerate(COUNTER_NAMES, start=1):
+            s.add_getter(0x2010, lambda name=name: self.counter_value(name), sub)
         for spec in self._core_param_specs():
             s.add_getter(CORE_PARAM_BASE + spec.index, lambda i=spec.index: float(core.read_param(i)))
         s.add_validator(0x6060, self._check_mode)
@@ -306,11 +319,13 @@ class CanopenFace:
         """Acceptance filter (by id): NMT, SYNC, our SDO, our RPDOs, monitored heartbeats, the bench."""
         if msg.is_error_frame:
             return False
+        if self._bench is not None and self._bench.codec.addressed_to_node(msg):
+            return True
         if msg.is_extended_id:
-            return self._bench is not None
+            return False
         cid = msg.arbitration_id
         return (cid in (nmt.NMT_ID, self._sync_id(), 0x600 + self.node_id) or cid in self.pdo.rpdo_by_id
-                or (nmt.HEARTBEAT_BASE < cid <= nmt.HEARTBEAT_BASE + 127) or (self._bench is not None))
+                or nmt.HEARTBEAT_BASE < cid <= nmt.HEARTBEAT_BASE + 127)
 
     def receive(self, msg: can.Message):
         """Apply one frame at a slice boundary; a SYNC returns the pacing loop's request. Never raises."""
@@ -328,9 +343,9 @@ class CanopenFace:
 
         if msg.is_error_frame:
             return None
+        if self._bench is not None and self._bench.handle(msg):
+            return None
         if msg.is_extended_id:
-            if self._bench is not None and self._bench(msg):
-                return None
             self.counters["unknown"] += 1
             return None
         cid, data = msg.arbitration_id, bytes(msg.data)
@@ -386,8 +401,6 @@ class CanopenFace:
                 return None
             self.counters["accepted"] += 1
             return None
-        if self._bench is not None and self._bench(msg):
-            return None
         self.counters["unknown"] += 1
         return None
 
@@ -440,7 +453,9 @@ class CanopenFace:
         option = int(self.store.get(0x6007))
         core = self.core
         if option == ABORT_FAULT:
-            core.connection_lost()
+            # the core's watchdog expiry is its "master lost" fault (CommandTimeout, emergency 0x8130,
+            # fault reaction ramp); it fires in operation enabled at the end of the next slice
+            self._connection_lost = True
         elif option == ABORT_DISABLE_VOLTAGE:
             core.controlword(0x00, feed=False)
         elif option == ABORT_QUICK_STOP:
@@ -467,7 +482,12 @@ class CanopenFace:
     def run_slice(self) -> None:
         """One slice: PV ramp, the core's ticks and supervision, then the face's timers and frames."""
         core = self.core
-        if not self._watchdog_on():
+        if self._connection_lost:
+            if core.state == State.OPERATION_ENABLED:
+                core.watchdog.arm(-1e12)
+            else:
+                self._connection_lost = False
+        elif not self._watchdog_on():
             core.feed("controlword")
         if int(self.store.get(0x6060)) == MODE_PV and core.state == State.OPERATION_ENABLED and not core.halt:
             wanted = int(self.store.get(0x60FF)) * VELOCITY_FACTOR
@@ -481,8 +501,10 @@ class CanopenFace:
             core.reference.catch_up(0.0)
         core.run_slice(publish=self._publish)
 
-    def _publish(self, _slice_number: int) -> None:
+    def _publish(self, slice_number: int) -> None:
         now = self.core.time_us
+        if self._bench is not None and (frame := self._bench.status(slice_number)) is not None:
+            self._transmit(frame)
         self._position_rad += self.core.drive.firmware_value("omega") * self.core.slice_s
         self._update_velocity_timers(now)
         self._supervise(now)
@@ -513,11 +535,14 @@ class CanopenFace:
 
     # --- sending -------------------------------------------------------------------------------
     def _send(self, can_id: int, data: bytes) -> None:
+        self._transmit(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+    def _transmit(self, frame: can.Message) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            self.bus.send(frame)
             self.tx_frames += 1
         except can.CanError:
-            self.counters["tx_errors"] += 1
+            self.counters["tx_errors"] += 1  # a full queue or bus-off must not stop the MCU
 
     def _send_heartbeat(self) -> None:
         self._send(nmt.HEARTBEAT_BASE + self.node_id, bytes([self.nmt_state]))
@@ -536,13 +561,10 @@ class CanopenFace:
             for frame in self.emcy.due(self.core.time_us, inhibit_us):
                 self._send(self.emcy.cob_id, frame)
 
-    def counter_values(self) -> list[int]:
-        """0x2010 sub 1.. (32-bit totals)."""
-        c = dict(self.counters)
-        c["overrun"] = self.core.counters.errors.get("overrun", 0)
-        c["slice_overruns"] = self.core.overruns
-        c["late_slices"] = self.core.late_slices
-        c["sdo_aborts"] = self.sdo.aborts
-        c["pdo_length"] = c["pdo_length"] + self.pdo.counters.length_errors * 0
-        return [int(c[name]) & 0xFFFFFFFF for name in COUNTER_NAMES]
-
+    def counter_value(self, name: str) -> int:
+        """One of :data:`COUNTER_NAMES` (32-bit total, as 0x2010 reports it)."""
+        live = {"overrun": lambda: self.core.counters.errors.get("overrun", 0),
+                "slice_overruns": lambda: self.core.overruns, "late_slices": lambda: self.core.late_slices,
+                "sdo_aborts": lambda: self.sdo.aborts}
+        value = live[name]() if name in live else self.counters[name]
+        return int(value) & 0xFFFFFFFF
