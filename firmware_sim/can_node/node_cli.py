@@ -26,7 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "udp_multicast, slcan, ...")
     p.add_argument("--channel", "-c", required=True, help="channel, e.g. vcan0")
     add_bus_options(p)
-    p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (default 1)")
+    p.add_argument("--protocol", choices=("dbc", "canopen"), default="dbc",
+                   help="the drive's face: dbc (dbc/drive.dbc, default) or canopen (CiA 301/402, dbc/pmsm_drive.eds)")
+    p.add_argument("--node-id", type=int, default=1, help="node id 1..31 (dbc) or 1..127 (canopen) (default 1)")
     p.add_argument("--pacing", choices=PACINGS, default="realtime", help="default realtime")
     p.add_argument("--time-scale", type=float, default=1.0,
                    help="realtime only: drive seconds per wall second (e.g. 0.1 on a slow machine)")
@@ -45,7 +47,13 @@ def node_main(argv: list[str]) -> int:
         parser.error(f"--time-scale must be > 0, got {args.time_scale}")
     try:
         cfg = replace(DriveCfg(), **dict(args.settings))
-        node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
+        if args.protocol == "canopen":
+            from firmware_sim.canopen_face.face import check_node_id
+
+            check_node_id(args.node_id)
+            node_cfg = NodeCfg(node_id=1, watchdog_timeout_s=args.watchdog_ms / 1e3)
+        else:
+            node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3)
     except (ConfigError, TypeError) as exc:
         parser.error(str(exc))
     bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
@@ -57,8 +65,15 @@ def node_main(argv: list[str]) -> int:
         timer.daemon = True  # a signal must still end the process before the duration is up
         timer.start()
     try:
-        node = DriveNode(bus, Drive(cfg=cfg, controller=args.controller), node_cfg)
-        print(f"pmsm-drive: node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",
+        drive = Drive(cfg=cfg, controller=args.controller)
+        if args.protocol == "canopen":
+            from firmware_sim.canopen_face.face import CanopenFace
+
+            node = CanopenFace.for_drive(bus, drive, args.node_id, lockstep=args.pacing == "lockstep",
+                                         core_cfg=node_cfg.core_cfg())
+        else:
+            node = DriveNode(bus, drive, node_cfg)
+        print(f"pmsm-drive: {args.protocol} node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",
               file=sys.stderr, flush=True)
         serve(node, PacingCfg(mode=args.pacing, time_scale=args.time_scale), stop)
     finally:

@@ -59,6 +59,12 @@ COUNTER_NAMES = ("accepted", "pdo_length", "sdo_aborts", "ignored_nmt_state", "o
 """0x2010 sub-indices 1.. in this order."""
 
 
+def check_node_id(node_id: int) -> None:
+    """ConfigError unless ``node_id`` is a CANopen node id (1..127)."""
+    if not NODE_ID_MIN <= node_id <= NODE_ID_MAX:
+        raise ConfigError(f"CANopen node id must be {NODE_ID_MIN}..{NODE_ID_MAX}, got {node_id}")
+
+
 class CanopenFace:
     """The drive as a CiA 301 / CiA 402 slave on ``bus``.
 
@@ -78,8 +84,7 @@ class CanopenFace:
 
     def __init__(self, bus: can.BusABC, core: DriveCore, node_id: int = 1, *, lockstep: bool = False,
                  bench: BenchPort | None = None) -> None:
-        if not NODE_ID_MIN <= node_id <= NODE_ID_MAX:
-            raise ConfigError(f"CANopen node id must be {NODE_ID_MIN}..{NODE_ID_MAX}, got {node_id}")
+        check_node_id(node_id)
         self.bus = bus
         self.core = core
         self.node_id = node_id
