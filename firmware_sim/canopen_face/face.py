@@ -225,7 +225,7 @@ class CanopenFace:
             for sub in (1, 2):
                 other = int(self.store.get(0x1016, sub))
                 if (other >> 16) & 0xFF == node and other & 0xFFFF and other != int(value):  # type: ignore[call-overload]
-                    raise SdoAbortError(0x06040043, "this producer is already monitored")
+                    raise SdoAbortError(ob.PARAMETER_INCOMPATIBLE, "this producer is already monitored")
 
     def _check_watchdog_enable(self, value: object) -> None:
         if int(value) not in (0, 1):  # type: ignore[call-overload]

@@ -38,6 +38,7 @@ WRITE_READ_ONLY = 0x0601_0002
 OBJECT_DOES_NOT_EXIST = 0x0602_0000
 CANNOT_MAP = 0x0604_0041
 PDO_LENGTH_EXCEEDED = 0x0604_0042
+PARAMETER_INCOMPATIBLE = 0x0604_0043
 LENGTH_MISMATCH = 0x0607_0010
 LENGTH_TOO_HIGH = 0x0607_0012
 LENGTH_TOO_LOW = 0x0607_0013
@@ -52,12 +53,11 @@ DEVICE_STATE = 0x0800_0022
 ABORT_CODES: dict[int, str] = {
     TOGGLE_NOT_ALTERNATED: "toggle bit not alternated",
     INVALID_COMMAND_SPECIFIER: "client/server command specifier not valid",
-    UNSUPPORTED_ACCESS: "unsupported access to an object",
-    READ_WRITE_ONLY: "attempt to read a write-only object",
     WRITE_READ_ONLY: "attempt to write a read-only object",
     OBJECT_DOES_NOT_EXIST: "object does not exist",
     CANNOT_MAP: "object cannot be mapped to the PDO",
     PDO_LENGTH_EXCEEDED: "mapped objects exceed the PDO length",
+    PARAMETER_INCOMPATIBLE: "general parameter incompatibility (a heartbeat producer monitored twice)",
     LENGTH_MISMATCH: "data type does not match, length does not match",
     LENGTH_TOO_HIGH: "length of service parameter too high",
     LENGTH_TOO_LOW: "length of service parameter too low",
@@ -65,11 +65,10 @@ ABORT_CODES: dict[int, str] = {
     VALUE_RANGE: "value range of parameter exceeded",
     VALUE_TOO_HIGH: "value of parameter written too high",
     VALUE_TOO_LOW: "value of parameter written too low",
-    GENERAL_ERROR: "general error",
-    CANNOT_TRANSFER: "data cannot be transferred or stored to the application",
     DEVICE_STATE: "data cannot be transferred or stored because of the present device state",
 }
-"""Every abort code this drive sends, with its CiA 301 meaning."""
+"""Every abort code this drive sends, with its CiA 301 meaning (the EDS has no write-only object, so
+0x06010001 never occurs; 0x08000000 only if the core refuses a parameter without a code)."""
 
 Getter = Callable[[], int | float | str]
 Validator = Callable[[int | float | str], None]
