@@ -106,8 +106,10 @@ class CanopenFace:
         self._last_sync_us: int | None = None
         self._sync_expired = False
         self._last_heartbeat_us = 0
-        self._speed_zero_since: int | None = None
-        self._in_window_since: int | None = None
+        self._zero_since: int | None = None
+        self._window_since: int | None = None
+        self._speed_zero = False
+        self._in_window = False
         self._pv_target_limited = False
         self._connection_lost = False
         self._bind_objects()
@@ -272,9 +274,9 @@ class CanopenFace:
         mode = int(self.store.get(0x6060))
         enabled = core.state == State.OPERATION_ENABLED
         if mode == MODE_PV:
-            target_reached = core.target_reached if core.halt else (enabled and self._in_window_since is not None)
+            target_reached = core.target_reached if core.halt else (enabled and self._in_window)
             limited = enabled and (self._pv_target_limited or core.internal_limit)
-            oms12 = self._speed_zero_since is not None and enabled
+            oms12 = enabled and self._speed_zero
         else:
             target_reached, limited = core.target_reached, core.internal_limit
             oms12 = enabled and not core.halt
@@ -283,33 +285,17 @@ class CanopenFace:
                                target_reached=target_reached, internal_limit=limited, oms12=oms12)
 
     def _update_velocity_timers(self, now_us: int) -> None:
+        """Statusword timers of PV: speed = 0 (0x606F for 0x6070) and target reached (0x606D for 0x606E)."""
         speed = self.core.drive.firmware_value("omega")
-        threshold = int(self.store.get(0x606F)) * VELOCITY_FACTOR
-        if abs(speed) <= threshold:
-            if self._speed_zero_since is None:
-                self._speed_zero_raw = now_us
-                self._speed_zero_since = None
-            t0 = getattr(self, "_speed_zero_raw", now_us)
-            if now_us - t0 >= int(self.store.get(0x6070)) * 1000:
-                self._speed_zero_since = t0
-        else:
-            self._speed_zero_raw = None
-            self._speed_zero_since = None
-        target = max(-self.core.reference.limit, min(self.core.reference.limit,
-                                                      int(self.store.get(0x60FF)) * VELOCITY_FACTOR))
-        window = int(self.store.get(0x606D)) * VELOCITY_FACTOR
-        inside = abs(speed - target) <= window and self.core.reference.demand == target
-        if inside:
-            if self._window_raw is None:
-                self._window_raw = now_us
-            if now_us - self._window_raw >= int(self.store.get(0x606E)) * 1000:
-                self._in_window_since = self._window_raw
-        else:
-            self._window_raw = None
-            self._in_window_since = None
-
-    _window_raw: int | None = None
-    _speed_zero_raw: int | None = None
+        limit = self.core.reference.limit
+        target = max(-limit, min(limit, int(self.store.get(0x60FF)) * VELOCITY_FACTOR))
+        zero = abs(speed) <= int(self.store.get(0x606F)) * VELOCITY_FACTOR
+        inside = (abs(speed - target) <= int(self.store.get(0x606D)) * VELOCITY_FACTOR
+                  and self.core.reference.demand == target)
+        self._zero_since = (self._zero_since if self._zero_since is not None else now_us) if zero else None
+        self._window_since = (self._window_since if self._window_since is not None else now_us) if inside else None
+        self._speed_zero = zero and now_us - self._zero_since >= int(self.store.get(0x6070)) * 1000
+        self._in_window = inside and now_us - self._window_since >= int(self.store.get(0x606E)) * 1000
 
     # --- core events ---------------------------------------------------------------------------
     def _on_event(self, event: Event) -> None:
