@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 import struct
+from itertools import pairwise
 
 import pytest
 from canopen_rig import CanopenRig
@@ -28,7 +29,7 @@ def test_boot_up_then_heartbeat_on_its_period(rig):
     rig.step(350)
     beats = [f for f in rig.sent(0x700 + N) if f.data != b"\x00"]
     assert [f.data for f in beats] == [b"\x7f"] * 3  # 0x1017 = 100 ms, pre-operational
-    assert [b - a for a, b in zip([f.t_us for f in beats], [f.t_us for f in beats][1:])] == [100_000, 100_000]
+    assert [b.t_us - a.t_us for a, b in pairwise(beats)] == [100_000, 100_000]
 
 
 def test_pdos_only_in_operational_sdo_not_in_stopped(rig):
@@ -110,7 +111,7 @@ def test_tpdo_transmission_types_and_inhibit_time(rig):
     mark = len(rig.frames)
     rig.step(100)
     times = [f.t_us for f in rig.sent(0x380 + N, mark)]
-    assert times and all(b - a >= 5_000 for a, b in zip(times, times[1:]))
+    assert times and all(b - a >= 5_000 for a, b in pairwise(times))
 
 
 def test_statusword_bits(rig):

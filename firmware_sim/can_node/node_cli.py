@@ -73,7 +73,8 @@ def node_main(argv: list[str]) -> int:
                                          core_cfg=node_cfg.core_cfg())
         else:
             node = DriveNode(bus, drive, node_cfg)
-        print(f"pmsm-drive: {args.protocol} node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing",
+        print(f"pmsm-drive: node {args.node_id} on {args.interface}:{args.channel}, {args.pacing} pacing, "
+              f"{args.protocol} protocol",
               file=sys.stderr, flush=True)
         serve(node, PacingCfg(mode=args.pacing, time_scale=args.time_scale), stop)
     finally:
