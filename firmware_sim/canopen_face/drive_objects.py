@@ -33,6 +33,12 @@ CORE_PARAM_OBJECTS: dict[int, tuple[int, float]] = {
 }
 """CiA 402 object → (core parameter index, SI units per object unit)."""
 
+TELEMETRY_OBJECTS: dict[int, tuple[str, float]] = {
+    0x2020: ("omega_ref", 1e-3), 0x2021: ("i_q", 0.01), 0x2022: ("i_q_ref", 0.01), 0x2023: ("i_d", 0.01),
+    0x2024: ("torque", 0.005), 0x2025: ("v_d", 0.02), 0x2026: ("v_q", 0.02),
+}
+"""Telemetry objects with the DBC face's resolution: object → (firmware field, SI units per unit)."""
+
 CORE_PARAM_BASE = 0x2100
 """Manufacturer objects 0x2100 + i: core parameter i (REAL32, SI units as the core's table)."""
 

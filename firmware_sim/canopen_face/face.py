@@ -37,6 +37,7 @@ from firmware_sim.canopen_face.drive_objects import (
     CORE_PARAM_OBJECTS,
     PARAM_CURRENT_LIMIT,
     POSITION_FACTOR,
+    TELEMETRY_OBJECTS,
     VELOCITY_FACTOR,
     Rated,
     core_abort,
@@ -147,6 +148,8 @@ class CanopenFace:
         s.add_getter(0x200A, lambda: core.drive.firmware_value("i_q") * self._k_t)
         s.add_getter(0x200B, lambda: int(core.fault_code))
         s.add_getter(0x200C, lambda: core.time_us & 0xFFFFFFFF)
+        for index, (field, factor) in TELEMETRY_OBJECTS.items():
+            s.add_getter(index, lambda field=field, factor=factor: self._telemetry(field, factor))
         for index, (param, factor) in CORE_PARAM_OBJECTS.items():
             s.add_getter(index, lambda p=param, f=factor: to_units(core.read_param(p), f))
         s.add_getter(0x1003, lambda: len(self.emcy.history))
@@ -183,6 +186,11 @@ class CanopenFace:
             if default is not None:
                 with contextlib.suppress(Exception):  # a default the core refuses (bridge on) stays as it is
                     self.core.write_param(param, float(default) * factor)
+
+    def _telemetry(self, field: str, factor: float) -> int:
+        value = self.core.drive.firmware_value("i_q") * self._k_t if field == "torque" else \
+            self.core.drive.firmware_value(field)
+        return to_units(value, factor)
 
     # --- validators ----------------------------------------------------------------------------
     def _write_core_param(self, param: int, value: float) -> None:
