@@ -438,3 +438,62 @@ def run_scenario(sc: Scenario, controller: str, gains: str, log_path: Path, *, b
                                   complete=t0 is not None)
     series, metrics = analyze_canopen_log(log_path, sc, node_id, t0)
     return RunResult(log_path, master.frames_logged, series, metrics)
+
+
+def run_cli(args) -> int:
+    """``pmsm-host run --protocol canopen``: the options of ``pmsm-host run`` (host/cli/run.py)."""
+    import sys
+
+    from tqdm import tqdm
+
+    from firmware_sim.can_node.bus_options import open_bus
+    from firmware_sim.canopen_face.face import check_node_id
+    from firmware_sim.errors import ConfigError
+    from host.plot import plot_runs
+    from host.report_text import metrics_table
+    from host.scenario import drive_overrides, load_scenario
+    from host.series_io import write_series_csv
+    from host.simulate import drive_cfg_for
+    from host.supervisor import check_log_suffix
+
+    sc = load_scenario(args.scenario)
+    try:
+        check_node_id(args.node_id)
+    except ConfigError as exc:
+        raise HostError(f"--node-id: {exc}") from None
+    out = args.out or Path("out") / sc.name / f"{args.controller}-canopen"
+    log_path = args.log or out / "run.log"
+    check_log_suffix(log_path)
+    if (args.interface is None) != (args.channel is None):
+        raise HostError("give both --interface and --channel, or neither for the embedded drive")
+    bus, channel, cfg = None, "virtual0", None
+    if args.interface is None:
+        cfg = drive_cfg_for(sc, dict(args.settings))
+    else:
+        if args.settings or drive_overrides(sc):
+            ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
+            print(f"warning: drive settings {', '.join(ignored)} are not sent to an external drive; "
+                  "start pmsm-drive with --set for them", file=sys.stderr)
+        bus, channel = open_bus(args.interface, args.channel, args.bitrate, args.bus_option), str(args.channel)
+    slices = int(round(sc.duration_s / 1e-3))
+    try:
+        with tqdm(total=slices, desc=f"{sc.name} {args.controller} (CANopen)", unit="ms", disable=None,
+                  file=sys.stderr, leave=False) as bar:
+            result = run_scenario(sc, args.controller, args.gains, log_path, bus=bus, channel=channel,
+                                  node_id=args.node_id, pacing=args.pacing, tick_hz=args.tick_hz or 10_000,
+                                  drive_cfg=cfg, progress=bar)
+    finally:
+        if bus is not None:
+            bus.shutdown()
+    write_series_csv(out / "timeseries.csv", result.series)
+    plot_runs([(f"{args.controller} (CANopen)", result.series)], out / "speed_iq.png",
+              f"{sc.name}: {args.controller} over CANopen")
+    payload = {"scenario": sc.name, "controller": args.controller, "protocol": "canopen", "metrics": result.metrics}
+    (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(f"{sc.name} with {args.controller} over CANopen ({args.pacing}): {result.frames} frames logged to "
+              f"{log_path}; plot and metrics in {out}")
+        print(metrics_table(result.metrics))
+    return 0

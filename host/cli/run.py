@@ -39,7 +39,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", "-i", default=None, help="python-can interface (default: embedded virtual bus)")
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
     add_bus_options(p)
-    p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (default 1)")
+    p.add_argument("--protocol", choices=("dbc", "canopen"), default="dbc",
+                   help="the drive's face: dbc (default) or canopen (canopen package as master; docs/canopen.md)")
+    p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (dbc) or 1..127 (canopen) (default 1)")
     p.add_argument("--tick-hz", type=int, default=10_000, help="external drive's tick rate (checked over CAN)")
     p.add_argument("--pacing", choices=PACINGS, default="lockstep", help="default lockstep")
     p.add_argument("--log", type=Path, default=None,
@@ -69,6 +71,10 @@ def _open_bus(args: argparse.Namespace, sc: Scenario, stack: ExitStack) -> tuple
 
 
 def _do_run(args: argparse.Namespace) -> int:
+    if args.protocol == "canopen":
+        from host.canopen_master import run_cli
+
+        return run_cli(args)
     sc = load_scenario(args.scenario)
     if not 1 <= args.node_id <= 31:
         raise HostError(f"--node-id must be 1..31, got {args.node_id}")
