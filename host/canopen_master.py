@@ -497,3 +497,28 @@ def run_cli(args) -> int:
               f"{log_path}; plot and metrics in {out}")
         print(metrics_table(result.metrics))
     return 0
+
+
+def analyze_cli(args, sc: Scenario, meta: dict, node_id: int) -> int:
+    """``pmsm-host analyze`` of a CANopen run's log (its meta file says ``"protocol": "canopen"``)."""
+    from host.analysis.canopen_log import analyze_canopen_log, read_canopen_log
+    from host.plot import plot_runs
+    from host.report_text import metrics_table
+    from host.series_io import write_series_csv
+
+    t0 = args.t0 if args.t0 is not None else meta.get("t0")
+    if t0 is None:
+        t0 = float(read_canopen_log(args.log, node_id)[0]["stamp"][0])
+    series, metrics = analyze_canopen_log(args.log, sc, node_id, float(t0))
+    controller = meta.get("controller", "unknown")
+    out = args.out or args.log.parent
+    write_series_csv(out / "analyzed_timeseries.csv", series)
+    plot_runs([(f"{controller} (CANopen log)", series)], out / "analyzed.png", f"{sc.name}: {args.log.name}")
+    payload = {"scenario": sc.name, "controller": controller, "protocol": "canopen", "metrics": metrics}
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(f"{args.log}: CANopen run of node {node_id}, {series['t'].size} telemetry samples; "
+              f"plot {out / 'analyzed.png'}")
+        print(metrics_table(metrics))
+    return 0

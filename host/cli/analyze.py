@@ -44,6 +44,10 @@ def _do_analyze(args: argparse.Namespace) -> int:
         raise HostError(f"no scenario for the metric windows: give --scenario (no {mp.name} next to the log)")
     sc = load_scenario(scenario_path)
     node_id = args.node_id or int(meta.get("node_id", 1))
+    if meta.get("protocol") == "canopen":
+        from host.canopen_master import analyze_cli
+
+        return analyze_cli(args, sc, meta, node_id)
     if args.t0 is not None:
         result = analyze_log(args.log, sc, node_id, args.t0)
     else:
