@@ -151,6 +151,18 @@ class CanopenMaster:
                 self.first_stamp = stamp
             self.frames_logged += 1
 
+    def is_own(self, msg: can.Message) -> bool:
+        """A frame only the master sends (NMT, SYNC, SDO request, RPDOs, bench inputs)."""
+        n = self.cfg.node_id
+        if msg.is_extended_id or msg.arbitration_id & 0x400 and self.bench is not None:
+            try:
+                decoded = self.bench.decode(msg, e2e=False) if self.bench is not None else None
+            except Exception:  # noqa: BLE001 - not a bench frame of ours
+                decoded = None
+            if decoded is not None and decoded.name != "BenchStatus":
+                return True
+        return msg.arbitration_id in (0x000, 0x080, 0x600 + n, 0x200 + n, 0x400 + n)
+
     def _on_emcy(self, _can_id: int, data: bytearray, _t: float) -> None:
         if len(data) >= 3:
             self.emergencies.append((int.from_bytes(data[:2], "little"), data[2]))
@@ -363,8 +375,9 @@ class _Tap(can.Listener):
         self._master = master
 
     def on_message_received(self, msg: can.Message) -> None:
-        if not msg.is_error_frame:
-            self._master._log(msg, is_rx=True)
+        if msg.is_error_frame or self._master.is_own(msg):
+            return  # our own frame, echoed by the interface (udp_multicast does), was logged when sent
+        self._master._log(msg, is_rx=True)
 
 
 class EmbeddedCanopenDrive:

@@ -40,6 +40,8 @@ class BenchPort:
             return True
         if decoded is None or decoded.name not in self._names:
             return False
+        if decoded.name not in self._inputs:
+            return True  # the bench's own frame, echoed by the interface (udp_multicast does)
         s, bench = decoded.signals, self.core.bench
         name = decoded.name
         if name == "BenchLoad":

@@ -1,0 +1,70 @@
+"""The CANopen face as its own process, the canopen package as a second one, over udp_multicast in a netns.
+
+``pmsm-drive --protocol canopen --pacing realtime`` and the user script of the README
+(docs/examples/canopen_bring_up.py: only ``canopen`` and the EDS) run inside ``unshare -n``, whose only
+interface is ``lo`` (the pattern of test_udp_multicast.py). The script brings the drive up, commands
+both velocity modes, quick-stops, provokes and resets a fault.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.netns
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = REPO / ".venv" / "bin"
+GROUP = "239.74.163.3"
+
+SCRIPT = r"""
+set -u
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+timeout -s TERM 120 "$BIN/pmsm-drive" --protocol canopen --interface udp_multicast --channel "$GROUP" \
+    --node-id 7 --pacing realtime 2> "$WORK/drive.err" &
+DRIVE=$!
+trap 'kill -TERM $DRIVE 2>/dev/null' EXIT
+for _ in $(seq 1 600); do grep -q "pmsm-drive: node" "$WORK/drive.err" && break; sleep 0.05; done
+timeout -s TERM 120 "$BIN/python" "$REPO/docs/examples/canopen_bring_up.py" --interface udp_multicast \
+    --channel "$GROUP" --node-id 7 --eds "$REPO/dbc/pmsm_drive.eds" > "$WORK/client.out" 2> "$WORK/client.err"
+echo $? > "$WORK/client.rc"
+kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
+"""
+
+
+def _netns_or_skip() -> list[str]:
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        pytest.skip("unshare (util-linux) or ip (iproute2) is not installed")
+    argv = ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
+    probe = subprocess.run([*argv, "sh", "-c", "ip link set lo up && ip link set lo multicast on && "
+                            "ip route add 224.0.0.0/4 dev lo"], capture_output=True, text=True, timeout=30)
+    if probe.returncode != 0:
+        pytest.skip(f"{' '.join(argv)} is not permitted here: {probe.stderr.strip() or probe.returncode}")
+    return argv
+
+
+def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
+    argv = _netns_or_skip()
+    env = {**os.environ, "BIN": str(BIN), "REPO": str(REPO), "GROUP": GROUP, "WORK": str(tmp_path)}
+    subprocess.run([*argv, "bash", "-c", SCRIPT], env=env, cwd=tmp_path, timeout=300, check=False)
+    client_err = (tmp_path / "client.err").read_text() if (tmp_path / "client.err").exists() else ""
+    assert (tmp_path / "client.rc").read_text().strip() == "0", client_err
+    seen = json.loads((tmp_path / "client.out").read_text())
+    assert seen["heartbeat"] == "PRE-OPERATIONAL"
+    assert seen["device_name"] == "pmsm-drive-emu emulated PMSM drive (CiA 402)"
+    assert seen["state"] == "OPERATION ENABLED"
+    assert abs(seen["pv_velocity"] - 100_000) < 1_000
+    assert abs(seen["csv_velocity"] + 50_000) < 1_000
+    assert seen["after_quick_stop"] == "SWITCH ON DISABLED"
+    assert seen["emcy"] == "0x8130" and seen["fault_state"] == "FAULT"
+    assert seen["after_reset"] == "OPERATION ENABLED"
+    assert (tmp_path / "drive.rc").read_text().strip() == "0"
+    assert "Traceback" not in (tmp_path / "drive.err").read_text()
