@@ -35,7 +35,7 @@ import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
-from firmware_sim.can_node.database import Codec
+from firmware_sim.can_node.database import Codec, FrameError
 from firmware_sim.can_node.pacing import PacingCfg, serve
 from firmware_sim.canopen_face.face import CanopenFace
 from firmware_sim.canopen_face.objects import eds_path
@@ -152,16 +152,17 @@ class CanopenMaster:
             self.frames_logged += 1
 
     def is_own(self, msg: can.Message) -> bool:
-        """A frame only the master sends (NMT, SYNC, SDO request, RPDOs, bench inputs)."""
+        """A frame only the master sends (NMT, SYNC, SDO request, its RPDOs, bench inputs)."""
         n = self.cfg.node_id
-        if msg.is_extended_id or msg.arbitration_id & 0x400 and self.bench is not None:
-            try:
-                decoded = self.bench.decode(msg, e2e=False) if self.bench is not None else None
-            except Exception:  # noqa: BLE001 - not a bench frame of ours
-                decoded = None
-            if decoded is not None and decoded.name != "BenchStatus":
-                return True
-        return msg.arbitration_id in (0x000, 0x080, 0x600 + n, 0x200 + n, 0x400 + n)
+        if msg.arbitration_id in (0x000, 0x080, 0x600 + n, 0x200 + n, 0x400 + n) and not msg.is_extended_id:
+            return True
+        if self.bench is None or not self.bench.addressed_to_node(msg):
+            return False
+        try:
+            decoded = self.bench.decode(msg, e2e=False)
+        except FrameError:
+            return False
+        return decoded is not None and decoded.name != "BenchStatus"
 
     def _on_emcy(self, _can_id: int, data: bytearray, _t: float) -> None:
         if len(data) >= 3:
