@@ -45,6 +45,7 @@ from firmware_sim.drive import Drive
 from host.errors import HostError
 from host.scenario import Scenario
 from host.simulate import scenario_inputs
+from host.supervisor import _slice_slope as slice_slope
 
 TELEMETRY_TPDOS: tuple[tuple[tuple[int, str], ...], ...] = (
     ((0x6041, "statusword"), (0x606C, "omega_meas"), (0x2021, "i_q")),
@@ -313,9 +314,10 @@ class CanopenMaster:
         for k in range(n):
             j = k % _PROFILE_CHUNK
             if j == 0:
-                t = np.arange(k, min(n, k + _PROFILE_CHUNK)) * slice_s
+                t = np.arange(k, min(n, k + _PROFILE_CHUNK) + 1) * slice_s  # + the next slice start
                 ref, rate, load = scenario_inputs(sc, t)
-            setpoint = (round(float(ref[j]), 3), int(round(float(rate[j]))))
+            # the DBC supervisor's rule for the rate sent with each slice's target (secant on ramps)
+            setpoint = (round(float(ref[j]), 3), int(round(slice_slope(ref, rate, j, slice_s))))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.set_target(*setpoint)
                 last_setpoint, last_setpoint_k = setpoint, k

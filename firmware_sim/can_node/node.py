@@ -24,12 +24,18 @@ from firmware_sim.can_node.e2e import e2e_p01_crc
 from firmware_sim.can_node.pacing import SyncRequest
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from firmware_sim.core import (
+    ERROR_CLASSES,
+    INFO_CLASSES,
+    Access,
     CoreCfg,
     DriveCore,
     Emergency,
     Event,
+    LimitChanged,
     ParamError,
+    ParamSpec,
     ParamStatus,
+    SdoAbort,
     State,
     StateChanged,
     is_safer_command,
@@ -48,6 +54,19 @@ WATCHDOG_FEEDERS = frozenset({"Command", "SpeedSetpoint"})
 """DBC messages whose valid frames feed the core's watchdog (its ``controlword`` and ``velocity_target``
 streams)."""
 
+TELEMETRY_PERIOD_PARAMS = {"Heartbeat": 0x0050, "TelemetrySpeed": 0x0051, "TelemetryCurrent": 0x0052,
+                           "TelemetryVoltage": 0x0053, "TelemetryTime": 0x0054, "McuStatus": 0x0055,
+                           "BenchStatus": 0x0056}
+"""Parameter index of each cyclic message's period (ms, 0 = off, a whole number of 1 ms slices; any time)."""
+TELEMETRY_PERIOD_MAX_MS = 60_000.0
+
+DIAG_CLASSES: tuple[str, ...] = (*ERROR_CLASSES, *INFO_CLASSES)
+"""Counters 0x0100 + i of ``DiagRequest``: the core's error classes, then its info classes."""
+DIAG_TOTALS = {0x0001: "accepted frames", 0x0002: "transmit errors", 0x0003: "slice overruns",
+               0x0004: "late slices", 0x0005: "slices run"}
+DIAG_DRIVE_BASE, DIAG_BENCH_BASE, DIAG_CLASS_BASE = 0x0200, 0x0300, 0x0100
+"""0x0200 + cmd: accepted frames of drive message cmd; 0x0300 + cmd: of bench message cmd."""
+
 
 @dataclass(frozen=True, slots=True)
 class NodeCfg(CoreCfg):
@@ -57,9 +76,14 @@ class NodeCfg(CoreCfg):
     ----------
     node_id : int
         1..31.
+    bench : bool
+        Serve the emulated bench (``dbc/bench.dbc``). False (``pmsm-drive --no-bench``): every bench frame
+        is ignored and counted (``bench_disabled``) and ``BenchStatus`` is not sent, so only the drive's
+        protocol is on the bus (lockstep needs the bench's SYNC, so such a drive runs in real time).
     """
 
     node_id: int = 1
+    bench: bool = True
 
     def __post_init__(self) -> None:
         CoreCfg.__post_init__(self)
@@ -97,13 +121,15 @@ class DriveNode:
         self.tx_errors = 0
         self._tx_names = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                           if not {"Drive", "Bench"}.isdisjoint(m.senders)}
+        self._bench_names = {m.name for m in self.codec.bench_db.messages}
         self.core.counters.accepted.update(dict.fromkeys(
             (m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
              if m.name not in self._tx_names), 0))
         self._handlers: dict[str, Callable[[dict], bool | None]] = {
             name: getattr(self, f"_on_{name}") for name in self.codec.message_names
             if hasattr(self, f"_on_{name}")}
-        self._cyclic = self._cyclic_schedule()
+        self._cyclic = dict(self._cyclic_schedule())
+        self._add_period_params()
         self.core.subscribe(self._on_event)
 
     # --- schedule ------------------------------------------------------------------------------
@@ -112,6 +138,8 @@ class DriveNode:
         slice_ms = self.core.slice_s * 1e3
         schedule = []
         for name in sorted(self._tx_names):
+            if name in self._bench_names and not self.cfg.bench:
+                continue
             cycle_ms = self.codec.message(name).cycle_time
             if not cycle_ms:
                 continue
@@ -121,6 +149,26 @@ class DriveNode:
                                   f"{slice_ms:g} ms slice")
             schedule.append((name, int(round(period))))
         return schedule
+
+    def _add_period_params(self) -> None:
+        slice_ms = self.core.slice_s * 1e3
+        for name, index in TELEMETRY_PERIOD_PARAMS.items():
+            if name not in self._cyclic:
+                continue  # BenchStatus with the bench off
+            spec = ParamSpec(index, f"period_{name}_ms", "ms", Access.ANY_TIME, 0.0, TELEMETRY_PERIOD_MAX_MS,
+                             description=f"period of {name} (0 = off; a whole number of {slice_ms:g} ms slices)")
+
+            def read(name: str = name) -> float:
+                return self._cyclic[name] * slice_ms
+
+            def write(value: float, name: str = name, index: int = index) -> None:
+                slices = value / slice_ms
+                if abs(slices - round(slices)) > 1e-6:
+                    raise ParamError(index, SdoAbort.VALUE_RANGE,
+                                     f"period {value:g} ms is not a whole number of {slice_ms:g} ms slices")
+                self._cyclic[name] = int(round(slices))
+
+            self.core.add_param(spec, read, write)
 
     # --- the core's state, for callers of the face ----------------------------------------------
     @property
@@ -186,6 +234,10 @@ class DriveNode:
 
         Returns a :class:`SyncRequest` for a valid lockstep ``BenchSync`` (the pacing loop runs it).
         """
+        if not self.cfg.bench and self.codec.is_bench_frame(msg):
+            if self.codec.addressed_to_node(msg):
+                self.core.counters.error("bench_disabled")
+            return None
         try:
             decoded = self.codec.decode(msg)
         except FrameError as exc:
@@ -246,6 +298,33 @@ class DriveNode:
         self._send("ParamResponse", Status=int(status), Op=op if op in (1, 2) else 1, Index=index,
                    Value=float(np.float32(current)))
 
+    def _on_DiagRequest(self, s: dict) -> None:
+        index = int(s["Index"])
+        value = self.diagnostic(index)
+        self._send("DiagResponse", Index=index, Status=int(value is None), Value=value or 0)
+
+    def diagnostic(self, index: int) -> int | None:
+        """32-bit diagnostic counter ``index`` (table in dbc/README.md), None if there is none."""
+        c = self.core.counters
+        totals = {0x0001: c.accepted_total, 0x0002: self.tx_errors, 0x0003: self.core.overruns,
+                  0x0004: self.core.late_slices, 0x0005: self.core.slices}
+        if index in totals:
+            return totals[index] % (1 << 32)
+        if DIAG_CLASS_BASE <= index < DIAG_CLASS_BASE + len(DIAG_CLASSES):
+            return c.errors[DIAG_CLASSES[index - DIAG_CLASS_BASE]]
+        for base, db in ((DIAG_DRIVE_BASE, self.codec.drive_db), (DIAG_BENCH_BASE, self.codec.bench_db)):
+            if base <= index < base + 0x20:
+                for m in db.messages:
+                    if m.frame_id & 0x1F == index - base and m.name in c.accepted:
+                        return c.accepted[m.name]
+        return None
+
+    def _on_BenchSync(self, s: dict) -> bool:
+        if int(s["Ticks"]) % self.core.slice_ticks:
+            self.core.counters.error("sync")  # a partial slice would run without supervision: refused
+            return False
+        return True
+
     def _on_BenchLoad(self, s: dict) -> None:
         self.core.bench.set_load(float(s["LoadTorque"]), float(s["SineAmplitude"]), float(s["SineFrequency"]),
                                  bool(int(s["SineEnable"])), bool(int(s["SinePhaseReset"])))
@@ -266,14 +345,16 @@ class DriveNode:
                        FaultCode=event.fault_code, DriveTimeMs=(event.time_us // 1000) & 0xFFFFFFFF)
         elif isinstance(event, StateChanged):
             self._send_heartbeat(event.state)
+        elif isinstance(event, LimitChanged):
+            self.send_heartbeat()
 
     def run_slice(self) -> None:
         """Run one slice of ticks, then supervise and send the telemetry that is due."""
         self.core.run_slice(self._publish)
 
     def _publish(self, slice_number: int) -> None:
-        for name, period in self._cyclic:
-            if slice_number % period == 0:
+        for name, period in self._cyclic.items():
+            if period and slice_number % period == 0:
                 self._send_cyclic(name)
 
     def trip(self, code: int) -> None:
@@ -323,7 +404,9 @@ class DriveNode:
     def _heartbeat(self, state: State) -> dict[str, float | int]:
         self._alive = (self._alive + 1) % 16
         errors = self.core.counters.errors
-        values: dict[str, float | int] = {"State": int(state), "FaultCode": self.core.fault_code,
+        values: dict[str, float | int] = {"State": int(state), "TargetReached": int(self.core.target_reached),
+                                          "InternalLimitActive": int(self.core.internal_limit),
+                                          "FaultCode": self.core.fault_code,
                                           "Controller": CONTROLLER_NAMES.index(self.drive.controller),
                                           "AliveCounter": self._alive}
         for kind, signal in _HEARTBEAT_COUNTER_SIGNALS.items():

@@ -28,6 +28,7 @@ import contextlib
 
 import can
 
+from firmware_sim.can_node.database import Codec
 from firmware_sim.canopen_face import emcy as em
 from firmware_sim.canopen_face import nmt
 from firmware_sim.canopen_face import objects as ob
@@ -318,8 +319,8 @@ class CanopenFace:
         """Acceptance filter (by id): NMT, SYNC, our SDO, our RPDOs, monitored heartbeats, the bench."""
         if msg.is_error_frame:
             return False
-        if self._bench is not None and self._bench.codec.addressed_to_node(msg):
-            return True
+        if Codec.is_bench_frame(msg):
+            return self._bench is None or self._bench.codec.addressed_to_node(msg)
         if msg.is_extended_id:
             return False
         cid = msg.arbitration_id
@@ -342,7 +343,11 @@ class CanopenFace:
 
         if msg.is_error_frame:
             return None
-        if self._bench is not None and self._bench.handle(msg):
+        if Codec.is_bench_frame(msg):
+            if self._bench is None:
+                self.core.counters.error("bench_disabled")
+            elif not self._bench.handle(msg):
+                self.counters["unknown"] += 1
             return None
         if msg.is_extended_id:
             self.counters["unknown"] += 1
