@@ -250,3 +250,54 @@ def test_fuzz_no_exception_and_never_enabled_without_the_sequence():
         assert r.read_int(0x1000) == 0x00020192
     finally:
         r.close()
+
+
+# --- the bench next to CANopen -------------------------------------------------------------------------
+def _bench_frames() -> list:
+    from firmware_sim.can_node.database import Codec
+
+    frames = []
+    for node in range(1, 32):
+        codec = Codec(node)
+        for m in codec.bench_db.messages:  # every bench message of every bench node, values saturated into range
+            frames.append(codec.encode_saturated(m.name, **{s.name: 0 for s in m.signals
+                                                             if s.name not in ("Crc", "Counter")}))
+    return frames
+
+
+def test_a_canopen_master_never_takes_a_bench_frame_for_one_of_its_own():
+    import canopen
+
+    net = canopen.Network()
+    hits: list[int] = []
+    services = [0x000, 0x080, 0x100]
+    for n in range(1, 128):
+        services += [0x80 + n, 0x700 + n, 0x580 + n, 0x600 + n]
+        services += [base + n for base in (0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x480, 0x500)]
+    for cob in services:
+        net.subscribe(cob, lambda can_id, _d, _t: hits.append(can_id))
+    listener = canopen.network.MessageListener(net)
+    frames = _bench_frames()
+    assert frames and all(f.is_extended_id for f in frames)
+    for f in frames:
+        listener.on_message_received(f)
+    assert hits == []
+
+
+def test_bench_frames_drive_the_plant_and_no_bench_counts_them():
+    from firmware_sim.can_node.database import Codec
+
+    r = CanopenRig(N)
+    try:
+        frame = Codec(N).encode("BenchLoad", LoadTorque=2.5, SineAmplitude=0.0, SineFrequency=0.0, SineEnable=0,
+                                SinePhaseReset=0)
+        r.send(frame.arbitration_id, bytes(frame.data), is_extended_id=True)
+        assert r.core.bench.load_base_nm == pytest.approx(2.5)
+    finally:
+        r.close()
+    r = CanopenRig(N, bench=False)
+    try:
+        r.send(frame.arbitration_id, bytes(frame.data), is_extended_id=True)
+        assert r.core.bench.load_base_nm == 0.0 and r.core.counters.errors["bench_disabled"] == 1
+    finally:
+        r.close()
