@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import random
 import struct
+import threading
+import time
 from itertools import pairwise
 
+import can
 import pytest
 from canopen_rig import CanopenRig
 
+from firmware_sim.can_node.pacing import PacingCfg, serve
 from firmware_sim.canopen_face import emcy as em
 from firmware_sim.core import State
 from firmware_sim.mcu import layout
@@ -300,4 +304,32 @@ def test_bench_frames_drive_the_plant_and_no_bench_counts_them():
         r.send(frame.arbitration_id, bytes(frame.data), is_extended_id=True)
         assert r.core.bench.load_base_nm == 0.0 and r.core.counters.errors["bench_disabled"] == 1
     finally:
+        r.close()
+
+
+def test_lockstep_master_that_stops_sending_sync_trips_the_drive():
+
+    r = CanopenRig(N, lockstep=True)
+    stop = threading.Event()
+    # the rig's own delivery is bypassed: the pacing loop reads the node bus itself
+    thread = threading.Thread(target=serve, args=(r.face, PacingCfg(mode="lockstep", stall_timeout_s=0.3), stop),
+                              daemon=True)
+    try:
+        thread.start()
+
+        def send(cid: int, data: bytes) -> None:
+            r.host_bus.send(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
+
+        send(0x000, bytes([0x01, N]))
+        for cw in (0x06, 0x07, 0x0F):
+            send(0x200 + N, struct.pack("<Hb", cw, 9))
+        for _ in range(20):
+            send(0x080, b"")
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and r.core.state != State.FAULT:
+            time.sleep(0.05)
+        assert r.core.state == State.FAULT and r.core.fault_code == layout.FAULT_COMMAND_TIMEOUT
+    finally:
+        stop.set()
+        thread.join(timeout=5)
         r.close()

@@ -29,6 +29,7 @@ import contextlib
 import can
 
 from firmware_sim.can_node.database import Codec
+from firmware_sim.can_node.pacing import SyncRequest
 from firmware_sim.canopen_face import emcy as em
 from firmware_sim.canopen_face import nmt
 from firmware_sim.canopen_face import objects as ob
@@ -327,7 +328,7 @@ class CanopenFace:
         return (cid in (nmt.NMT_ID, self._sync_id(), 0x600 + self.node_id) or cid in self.pdo.rpdo_by_id
                 or nmt.HEARTBEAT_BASE < cid <= nmt.HEARTBEAT_BASE + 127)
 
-    def receive(self, msg: can.Message):
+    def receive(self, msg: can.Message) -> SyncRequest | None:
         """Apply one frame at a slice boundary; a SYNC returns the pacing loop's request. Never raises."""
         try:
             return self._receive(msg)
@@ -338,9 +339,7 @@ class CanopenFace:
             if self.nmt_state == nmt.OPERATIONAL:
                 self._send_event_tpdos()
 
-    def _receive(self, msg: can.Message):
-        from firmware_sim.can_node.pacing import SyncRequest
-
+    def _receive(self, msg: can.Message) -> SyncRequest | None:
         if msg.is_error_frame:
             return None
         if Codec.is_bench_frame(msg):
@@ -520,7 +519,7 @@ class CanopenFace:
             self._send_event_tpdos()
         self._send_emcy()
 
-    def answer_sync(self, request) -> None:
+    def answer_sync(self, request: SyncRequest) -> None:
         """Lockstep: the SYNC's cycle has run; send its synchronous TPDOs."""
         if self.nmt_state == nmt.OPERATIONAL:
             self._send_tpdos(self.pdo.sync_tpdos(self.core.time_us))
