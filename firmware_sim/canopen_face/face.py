@@ -376,7 +376,7 @@ class CanopenFace:
             self.counters["accepted"] += 1
             now = self.core.time_us
             self._last_sync_us, self._sync_expired = now, False
-            self.pdo.on_sync(now)
+            self.pdo.on_sync()
             if self.nmt_state == nmt.OPERATIONAL and not self.lockstep:
                 self._send_tpdos(self.pdo.sync_tpdos(now))
             if self.lockstep:
@@ -416,13 +416,15 @@ class CanopenFace:
         if command in (nmt.RESET_NODE, nmt.RESET_COMMUNICATION):
             if self.core.powered:
                 self._abort_connection()
-            self.core.shutdown() if command == nmt.RESET_NODE else None
-            self.store.reset(0x1000, 0x1FFF) if command == nmt.RESET_COMMUNICATION else self.store.reset(0, 0xFFFF)
-            if command == nmt.RESET_NODE:
+            if command == nmt.RESET_NODE:  # the application restarts: bridge off, every object at its default
+                self.core.shutdown()
+                self.store.reset(0x0000, 0xFFFF)
                 self._apply_defaults_to_core()
                 self._position_rad = 0.0
+            else:  # the communication objects only
+                self.store.reset(0x1000, 0x1FFF)
             self.sdo.reset()
-            self.pdo = PdoEngine(self.store)
+            self.pdo.reset()
             self.heartbeats.reset()
             self.emcy.drop_queue()
             self._boot()

@@ -93,6 +93,12 @@ class PdoEngine:
         self.store.add_observer(self._on_write)
         self.rebuild()
 
+    def reset(self) -> None:
+        """After an NMT reset: no buffered data, no timers, the receive table from the (reset) objects."""
+        self._tpdo = [_TpdoState() for _ in range(PDO_COUNT)]
+        self._rpdo = [_RpdoState() for _ in range(PDO_COUNT)]
+        self.rebuild()
+
     # --- configuration -----------------------------------------------------------------------
     def cob_id(self, comm_index: int) -> int:
         return int(self.store.get(comm_index, 1))
@@ -242,13 +248,12 @@ class PdoEngine:
                 out += ob.encode(e.var, self.store.get(e.index, e.subindex))
         return bytes(out)
 
-    def on_sync(self, now_us: int) -> list[tuple[int, bytes]]:
-        """Apply the buffered RPDOs (before the cycle) and return the synchronous TPDOs due."""
+    def on_sync(self) -> None:
+        """Apply the RPDOs buffered for this SYNC (before its cycle runs)."""
         for k, state in enumerate(self._rpdo):
             if state.pending is not None:
                 data, state.pending = state.pending, None
                 self._apply(self.entries(0x1600 + k), data)
-        return []
 
     def sync_tpdos(self, now_us: int) -> list[tuple[int, bytes]]:
         """Synchronous TPDOs for this SYNC, sampled now."""
