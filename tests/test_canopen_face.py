@@ -333,3 +333,10 @@ def test_lockstep_master_that_stops_sending_sync_trips_the_drive():
         stop.set()
         thread.join(timeout=5)
         r.close()
+
+
+def test_heartbeat_consumer_entry_can_be_rewritten(rig):
+    assert rig.download(0x1016, 1, 0x7F << 16 | 50, 4) is None
+    assert rig.download(0x1016, 1, 0x7F << 16 | 80, 4) is None  # the same entry, a new time
+    assert rig.download(0x1016, 2, 0x7F << 16 | 80, 4) == 0x06040043  # the same producer twice
+    assert rig.download(0x1016, 2, 0x01 << 24, 4) == 0x06090030  # reserved bits

@@ -165,7 +165,8 @@ class CanopenFace:
         s.add_validator(0x1003, self._check_history_write, 0)
         s.add_validator(0x1006, self._check_cycle)
         s.add_validator(0x1005, self._check_sync_id)
-        s.add_validator(0x1016, self._check_consumer)
+        for sub in (1, 2):
+            s.add_validator(0x1016, lambda v, sub=sub: self._check_consumer(sub, int(v)), sub)
         for index in (0x6072, 0x6073):
             s.add_validator(index, lambda v, i=index: self._write_current_limit(i, int(v)))
         for index, (param, factor) in CORE_PARAM_OBJECTS.items():
@@ -229,15 +230,15 @@ class CanopenFace:
         if v & (1 << 30) or v & (1 << 29) or v & 0x1FFFF800:
             raise SdoAbortError(ob.VALUE_RANGE, "the drive is a SYNC consumer with an 11-bit id only")
 
-    def _check_consumer(self, value: object) -> None:
-        node = (int(value) >> 16) & 0xFF  # type: ignore[call-overload]
-        if int(value) >> 24:  # type: ignore[call-overload]
+    def _check_consumer(self, sub: int, value: int) -> None:
+        """0x1016 entry ``sub``: reserved bits clear, and no producer monitored by two entries."""
+        if value >> 24:
             raise SdoAbortError(ob.VALUE_RANGE, "bits 24-31 are reserved")
-        if node and (int(value) & 0xFFFF):  # type: ignore[call-overload]
-            for sub in (1, 2):
-                other = int(self.store.get(0x1016, sub))
-                if (other >> 16) & 0xFF == node and other & 0xFFFF and other != int(value):  # type: ignore[call-overload]
-                    raise SdoAbortError(ob.PARAMETER_INCOMPATIBLE, "this producer is already monitored")
+        node = (value >> 16) & 0xFF
+        if node and value & 0xFFFF:
+            other = int(self.store.get(0x1016, 3 - sub))
+            if (other >> 16) & 0xFF == node and other & 0xFFFF:
+                raise SdoAbortError(ob.PARAMETER_INCOMPATIBLE, "this producer is already monitored")
 
     def _check_watchdog_enable(self, value: object) -> None:
         if int(value) not in (0, 1):  # type: ignore[call-overload]
