@@ -40,6 +40,24 @@ kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
 """
 
 
+LOCKSTEP_SCRIPT = r"""
+set -u
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+timeout -s TERM 240 "$BIN/pmsm-drive" --protocol canopen --interface udp_multicast --channel "$GROUP" \
+    --pacing lockstep 2> "$WORK/drive.err" &
+DRIVE=$!
+trap 'kill -TERM $DRIVE 2>/dev/null' EXIT
+for _ in $(seq 1 600); do grep -q "pmsm-drive: node" "$WORK/drive.err" && break; sleep 0.05; done
+timeout -s INT 240 "$BIN/pmsm-host" run "$SCENARIO" --protocol canopen --controller ptasmsc-v2 \
+    --interface udp_multicast --channel "$GROUP" --json --out "$WORK/udp" > "$WORK/host.out" 2> "$WORK/host.err"
+echo $? > "$WORK/host.rc"
+kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
+"""
+
+
 def _netns_or_skip() -> list[str]:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         pytest.skip("unshare (util-linux) or ip (iproute2) is not installed")
@@ -68,3 +86,18 @@ def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
     assert seen["after_reset"] == "OPERATION ENABLED"
     assert (tmp_path / "drive.rc").read_text().strip() == "0"
     assert "Traceback" not in (tmp_path / "drive.err").read_text()
+
+
+def test_lockstep_run_over_udp_multicast_gives_the_embedded_metrics(tmp_path):
+    argv = _netns_or_skip()
+    scenario = REPO / "scenarios" / "case2_step.toml"
+    env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "WORK": str(tmp_path), "SCENARIO": str(scenario)}
+    subprocess.run([*argv, "bash", "-c", LOCKSTEP_SCRIPT], env=env, cwd=tmp_path, timeout=600, check=False)
+    assert (tmp_path / "host.rc").read_text().strip() == "0", (tmp_path / "host.err").read_text()
+    udp = json.loads((tmp_path / "host.out").read_text().strip().splitlines()[-1])["metrics"]
+    embedded = subprocess.run([str(BIN / "pmsm-host"), "run", str(scenario), "--protocol", "canopen", "--controller",
+                               "ptasmsc-v2", "--json", "--out", str(tmp_path / "embedded")],
+                              capture_output=True, text=True, timeout=600)
+    assert embedded.returncode == 0, embedded.stderr
+    assert udp == json.loads(embedded.stdout.strip().splitlines()[-1])["metrics"]
+    assert (tmp_path / "drive.rc").read_text().strip() == "0"
