@@ -456,6 +456,18 @@ def run_scenario(sc: Scenario, controller: str, gains: str, log_path: Path, *, b
     return RunResult(log_path, master.frames_logged, series, metrics)
 
 
+def _scenario_path(scenario: str | Path) -> Path:
+    """A scenario file, or the name of a shipped one where the host's library knows names."""
+    path = Path(scenario)
+    if path.is_file():
+        return path
+    try:
+        from host.scenario_library import find_scenario  # type: ignore[import-not-found]
+    except ImportError:
+        return path
+    return Path(find_scenario(str(scenario)))
+
+
 def run_cli(args) -> int:
     """``pmsm-host run --protocol canopen``: the options of ``pmsm-host run`` (host/cli/run.py)."""
     import sys
@@ -472,19 +484,25 @@ def run_cli(args) -> int:
     from host.simulate import drive_cfg_for
     from host.supervisor import check_log_suffix
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(_scenario_path(args.scenario))
     try:
         check_node_id(args.node_id)
     except ConfigError as exc:
         raise HostError(f"--node-id: {exc}") from None
+    controller = args.controller or (sc.controllers[0] if len(getattr(sc, "controllers", ())) == 1 else None)
+    if controller is None:
+        raise HostError("--protocol canopen runs one controller: give --controller")
+    args.controller = controller
     out = args.out or Path("out") / sc.name / f"{args.controller}-canopen"
     log_path = args.log or out / "run.log"
     check_log_suffix(log_path)
     if (args.interface is None) != (args.channel is None):
         raise HostError("give both --interface and --channel, or neither for the embedded drive")
     bus, channel, cfg = None, "virtual0", None
+    resolved = drive_cfg_for(sc, dict(args.settings))
+    gains = args.gains or resolved.gains
     if args.interface is None:
-        cfg = drive_cfg_for(sc, dict(args.settings))
+        cfg = resolved
     else:
         if args.settings or drive_overrides(sc):
             ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
@@ -495,7 +513,7 @@ def run_cli(args) -> int:
     try:
         with tqdm(total=slices, desc=f"{sc.name} {args.controller} (CANopen)", unit="ms", disable=None,
                   file=sys.stderr, leave=False) as bar:
-            result = run_scenario(sc, args.controller, args.gains, log_path, bus=bus, channel=channel,
+            result = run_scenario(sc, args.controller, gains, log_path, bus=bus, channel=channel,
                                   node_id=args.node_id, pacing=args.pacing, tick_hz=args.tick_hz or 10_000,
                                   drive_cfg=cfg, progress=bar)
     finally:
