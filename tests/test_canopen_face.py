@@ -340,3 +340,20 @@ def test_heartbeat_consumer_entry_can_be_rewritten(rig):
     assert rig.download(0x1016, 1, 0x7F << 16 | 80, 4) is None  # the same entry, a new time
     assert rig.download(0x1016, 2, 0x7F << 16 | 80, 4) == 0x06040043  # the same producer twice
     assert rig.download(0x1016, 2, 0x01 << 24, 4) == 0x06090030  # reserved bits
+
+
+def test_warning_bit_while_a_communication_error_lasts(rig):
+    assert rig.download(0x6007, 0, 0, 2, signed=True) is None  # no reaction: only the warning
+    assert rig.download(0x1401, 5, 20, 2) is None
+    _enabled_at_speed(rig)
+    assert not rig.read_int(0x6041) & 0x80
+    rig.send(0x300 + N, struct.pack("<i", 50_000))
+    rig.step(30)
+    assert rig.read_int(0x6041) & 0x80 and rig.read_int(0x1001) == 0x11
+    assert rig.read_int(0x1003, 0) == 1 and rig.read_int(0x1003, 1) & 0xFFFF == em.EMCY_RPDO_TIMEOUT
+    mark = len(rig.frames)
+    rig.send(0x300 + N, struct.pack("<i", 50_000))  # the RPDO is back: error reset emergency, no warning
+    assert rig.emcy_codes(mark) == [0x0000]
+    assert not rig.read_int(0x6041) & 0x80 and rig.read_int(0x1001) == 0
+    assert rig.download(0x1003, 0, 0, 1) is None  # clear the history
+    assert rig.read_int(0x1003, 0) == 0

@@ -63,6 +63,14 @@ class EmcyProducer:
         self.comm_errors.add(code)
         self._emit(code, fault_code, time_us)
 
+    def recovered(self, code: int, fault_code: int, time_us: int) -> None:
+        """A communication error is gone; with no error left, the "error reset" emergency (code 0)."""
+        if code not in self.comm_errors:
+            return
+        self.comm_errors.discard(code)
+        if not self.comm_errors and not self.fault_register:
+            self._emit(0, fault_code, time_us)
+
     def _emit(self, code: int, fault_code: int, time_us: int) -> None:
         self.last_code = code
         if code:

@@ -365,6 +365,8 @@ class CanopenFace:
         if nmt.HEARTBEAT_BASE < cid <= nmt.HEARTBEAT_BASE + 127:
             if len(data) == 1:
                 self.heartbeats.heard(cid - nmt.HEARTBEAT_BASE, self.core.time_us)
+                if not self.heartbeats.expired:
+                    self._recovered(em.EMCY_HEARTBEAT_LOST)
             return None
         if self.nmt_state == nmt.STOPPED:
             self.counters["ignored_nmt_state"] += 1
@@ -376,6 +378,8 @@ class CanopenFace:
                 return None
             self.counters["accepted"] += 1
             now = self.core.time_us
+            if self._sync_expired:
+                self._recovered(em.EMCY_SYNC_TIMEOUT)
             self._last_sync_us, self._sync_expired = now, False
             self.pdo.on_sync()
             if self.nmt_state == nmt.OPERATIONAL and not self.lockstep:
@@ -403,6 +407,9 @@ class CanopenFace:
                 self.counters["pdo_length"] += 1
                 self._comm_error(em.EMCY_PDO_LENGTH)
                 return None
+            self._recovered(em.EMCY_PDO_LENGTH)
+            if not self.pdo.any_timed_out():
+                self._recovered(em.EMCY_RPDO_TIMEOUT)
             self.counters["accepted"] += 1
             return None
         self.counters["unknown"] += 1
@@ -446,6 +453,10 @@ class CanopenFace:
     # --- master loss ---------------------------------------------------------------------------
     def _comm_error(self, code: int) -> None:
         self.emcy.communication(code, int(self.core.fault_code), self.core.time_us)
+        self._send_emcy()
+
+    def _recovered(self, code: int) -> None:
+        self.emcy.recovered(code, int(self.core.fault_code), self.core.time_us)
         self._send_emcy()
 
     def _master_lost(self, code: int, counter: str) -> None:

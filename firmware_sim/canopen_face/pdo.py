@@ -235,6 +235,9 @@ class PdoEngine:
                 out.append(k)
         return out
 
+    def any_timed_out(self) -> bool:
+        return any(state.timed_out for state in self._rpdo)
+
     def forget_reception(self) -> None:
         """Deadline monitoring starts again with the next RPDO (on entering operational)."""
         for state in self._rpdo:
