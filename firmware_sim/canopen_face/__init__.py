@@ -11,6 +11,7 @@ Modules, one job each:
 - :mod:`.profile`: profile-velocity ramp and statusword bits (pure functions);
 - :mod:`.drive_objects`: units and the CiA 402 objects that are core parameters;
 - :mod:`.face`: :class:`~.face.CanopenFace`, the adapter the pacing loop runs;
+- :mod:`.bench_port`: the emulated bench's frames (``dbc/bench.dbc``) next to the face;
 - :mod:`.eds_table`: the object table of docs/canopen.md, generated from the EDS.
 
 What comes from the ``canopen`` package: the EDS parser and object dictionary (types, access,

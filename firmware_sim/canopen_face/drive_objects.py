@@ -43,7 +43,6 @@ CORE_PARAM_BASE = 0x2100
 """Manufacturer objects 0x2100 + i: core parameter i (REAL32, SI units as the core's table)."""
 
 PARAM_CURRENT_LIMIT = 0x0001
-PARAM_WATCHDOG = 0x0002
 
 
 def to_units(value_si: float, factor: float) -> int:
