@@ -135,7 +135,7 @@ class CanopenMaster:
         self.net.subscribe(0x80 + cfg.node_id, self._on_emcy)
         self.net.connect()
         self._closed = False
-        self._rpdo3 = bytearray(6)
+        self._rt_deadline: float | None = None
 
     # --- logging ------------------------------------------------------------------------------
     def _stamp(self) -> float:
@@ -186,9 +186,14 @@ class CanopenMaster:
                     raise HostError(f"the drive (node {self.cfg.node_id}) sent no TPDOs for SYNC within "
                                     f"{self.cfg.reply_timeout_s} s: is it running with --protocol canopen "
                                     "--pacing lockstep?")
-            else:
+            else:  # absolute deadlines, so per-slice overhead does not accumulate as drift
                 self.net.sync.transmit()
-                time.sleep(self.cfg.slice_s)
+                now = time.monotonic()
+                if self._rt_deadline is None or now - self._rt_deadline > 0.1:
+                    self._rt_deadline = now
+                self._rt_deadline += self.cfg.slice_s
+                if (left := self._rt_deadline - time.monotonic()) > 0:
+                    time.sleep(left)
                 self.drive_time_s += self.cfg.slice_s
 
     def _log_at(self, msg: can.Message, stamp: float) -> None:
@@ -219,12 +224,12 @@ class CanopenMaster:
     def bring_up(self, controller: str, gains: str, tick_hz: int) -> None:
         """Reset communication, configure by SDO, start, select CSV, walk to operation enabled."""
         node = self.node
+        booted = threading.Event()
+        node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == 0 else None)
         node.nmt.send_command(0x82)  # reset communication: a known configuration and a boot-up
-        try:
-            node.nmt.wait_for_bootup(self.cfg.reply_timeout_s)
-        except canopen.nmt.NmtError:
+        if not booted.wait(self.cfg.reply_timeout_s):  # (nmt.wait_for_bootup misses one that comes at once)
             raise HostError(f"no boot-up from CANopen node {self.cfg.node_id}: is pmsm-drive running with "
-                            "--protocol canopen?") from None
+                            "--protocol canopen?")
         try:
             if node.sdo[0x1000].raw != 0x00020192:
                 raise HostError(f"node {self.cfg.node_id} is not this CiA 402 drive (0x1000 = "

@@ -87,3 +87,36 @@ def test_run_refuses_a_node_id_outside_canopen(tmp_path):
     proc = subprocess.run([str(PMSM_HOST), "run", str(SCENARIOS / f"{SCENARIO}.toml"), "--protocol", "canopen",
                            "--node-id", "128", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0 and "1..127" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_realtime_run_against_a_realtime_drive(tmp_path, runs):
+    """Real-time pacing on both sides (SYNC every slice on the wall clock): the run completes and the step
+    response is the lockstep one up to the jitter of a loaded machine."""
+    import threading
+    import uuid
+
+    import can
+
+    from firmware_sim.can_node.pacing import PacingCfg, serve
+    from firmware_sim.canopen_face.face import CanopenFace
+    from firmware_sim.config import DriveCfg
+    from firmware_sim.drive import Drive
+    from host.canopen_master import run_scenario
+
+    channel = f"pmsm-co-rt-{uuid.uuid4().hex}"
+    node_bus, host_bus = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    face = CanopenFace.for_drive(node_bus, Drive(cfg=DriveCfg(), controller=CONTROLLER), 1)
+    stop = threading.Event()
+    thread = threading.Thread(target=serve, args=(face, PacingCfg(mode="realtime"), stop), daemon=True)
+    thread.start()
+    try:
+        sc = load_scenario(SCENARIOS / f"{SCENARIO}.toml")
+        result = run_scenario(sc, CONTROLLER, "equations", tmp_path / "rt.log", bus=host_bus, channel=channel,
+                              pacing="realtime")
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        node_bus.shutdown()
+    lockstep = runs["canopen"]["metrics"]
+    assert result.metrics["rise_time_s"] == pytest.approx(lockstep["rise_time_s"], abs=5e-3)
+    assert result.metrics["iq_peak_a"] == pytest.approx(lockstep["iq_peak_a"], abs=1.0)
