@@ -357,3 +357,22 @@ def test_warning_bit_while_a_communication_error_lasts(rig):
     assert not rig.read_int(0x6041) & 0x80 and rig.read_int(0x1001) == 0
     assert rig.download(0x1003, 0, 0, 1) is None  # clear the history
     assert rig.read_int(0x1003, 0) == 0
+
+
+def test_option_codes_accept_only_what_the_core_does(rig):
+    assert rig.download(0x605A, 0, 2, 2, signed=True) is None
+    assert rig.download(0x605A, 0, 1, 2, signed=True) == 0x06090032  # slow-down ramp: not implemented
+    assert rig.download(0x605D, 0, 2, 2, signed=True) == 0x06090031
+    assert rig.download(0x6007, 0, 4, 2, signed=True) == 0x06090031
+
+
+def test_max_current_and_torque_set_the_core_current_limit(rig):
+    assert rig.download(0x6073, 0, 500, 2) is None  # 50 % of the rated current
+    assert rig.core.read_param(0x0001) == pytest.approx(0.5 * rig.face.rated.current_a)
+    assert rig.download(0x6072, 0, 250, 2) is None  # the torque limit is lower now
+    assert rig.core.read_param(0x0001) == pytest.approx(0.25 * rig.face.rated.current_a)
+    assert rig.download(0x6072, 0, 5000, 2) is None  # the current limit (500 per mille) is the lower one
+    assert rig.download(0x6073, 0, 5000, 2) == 0x06090031  # 175 A: not below the over-current trip
+    rig.operational_enabled()
+    assert rig.download(0x6072, 0, 300, 2) == 0x08000022  # the bridge is on
+    assert rig.read_int(0x6075) == round(rig.face.rated.current_a * 1000)
