@@ -32,7 +32,6 @@ from types import TracebackType
 
 import can
 import canopen
-import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
 from firmware_sim.can_node.database import Codec, FrameError
@@ -44,8 +43,7 @@ from firmware_sim.core import CoreCfg, State
 from firmware_sim.drive import Drive
 from host.errors import HostError
 from host.scenario import Scenario
-from host.simulate import scenario_inputs
-from host.supervisor import _slice_slope as slice_slope
+from host.supervisor import plan_profile
 
 TELEMETRY_TPDOS: tuple[tuple[tuple[int, str], ...], ...] = (
     ((0x6041, "statusword"), (0x606C, "omega_meas"), (0x2021, "i_q")),
@@ -63,7 +61,6 @@ _STATE_MASKS = ((0x4F, 0x00, State.NOT_READY_TO_SWITCH_ON), (0x4F, 0x40, State.S
                 (0x6F, 0x21, State.READY_TO_SWITCH_ON), (0x6F, 0x23, State.SWITCHED_ON),
                 (0x6F, 0x27, State.OPERATION_ENABLED), (0x6F, 0x07, State.QUICK_STOP_ACTIVE),
                 (0x4F, 0x0F, State.FAULT_REACTION_ACTIVE), (0x4F, 0x08, State.FAULT))
-_PROFILE_CHUNK = 10_000
 _CHANNELS = itertools.count()
 
 
@@ -301,11 +298,10 @@ class CanopenMaster:
 
     # --- the run --------------------------------------------------------------------------------
     def play(self, sc: Scenario, progress: object | None = None) -> float:
-        """Play the scenario slice by slice (as the DBC supervisor does); returns t0, the log time of t = 0."""
+        """Play the scenario slice by slice as the DBC supervisor does (the same :func:`plan_profile`);
+        returns t0, the log time of t = 0."""
         slice_s = self.cfg.slice_s
-        n = int(round(sc.duration_s / slice_s))
-        shifts = {int(round(s.t_s / slice_s)): s for s in sc.param_shifts}
-        sine_k = int(round(sc.sine_load.t_s / slice_s)) if sc.sine_load is not None else -1
+        profile = plan_profile(sc, slice_s)
         t0 = self._stamp()
         per_setpoint = max(1, int(round(self.cfg.setpoint_period_s / slice_s)))
         per_command = max(1, int(round(self.cfg.command_period_s / slice_s)))
@@ -316,36 +312,31 @@ class CanopenMaster:
                         Seed=sc.noise.seed)
         amps = dict(sc.cogging.amplitudes_nm) if sc.cogging is not None else {}
         self.send_bench("BenchCogging", Harmonic6Amp=amps.get(6, 0.0), Harmonic12Amp=amps.get(12, 0.0))
-        for k in range(n):
-            j = k % _PROFILE_CHUNK
-            if j == 0:
-                t = np.arange(k, min(n, k + _PROFILE_CHUNK) + 1) * slice_s  # + the next slice start
-                ref, rate, load = scenario_inputs(sc, t)
-            # the DBC supervisor's rule for the rate sent with each slice's target (secant on ramps)
-            setpoint = (round(float(ref[j]), 3), int(round(slice_slope(ref, rate, j, slice_s))))
+        ref, rate, load, sine_k = profile.ref.tolist(), profile.rate.tolist(), profile.load.tolist(), profile.sine_k
+        for k in range(profile.slices):
+            setpoint = (ref[k], int(rate[k]))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.set_target(*setpoint)
                 last_setpoint, last_setpoint_k = setpoint, k
             if k - last_command_k >= per_command:
                 self.controlword(0x0F)
                 last_command_k = k
-            if load[j] != last_load or k == sine_k:
+            if load[k] != last_load or k == sine_k:
                 sine = sc.sine_load if sc.sine_load is not None and k >= sine_k else None
-                self.send_bench("BenchLoad", LoadTorque=float(load[j]),
-                                SineAmplitude=sine.amplitude_nm if sine else 0.0,
+                self.send_bench("BenchLoad", LoadTorque=load[k], SineAmplitude=sine.amplitude_nm if sine else 0.0,
                                 SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                                 SinePhaseReset=int(k == sine_k))
-                last_load = load[j]
-            if k in shifts:
-                s = shifts[k]
-                self.send_bench("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f, JFactor=s.J,
-                                BFactor=s.B)
+                last_load = load[k]
+            shift = profile.shifts.get(k)
+            if shift is not None:
+                self.send_bench("BenchPlantShift", RsFactor=shift.R_s, LFactor=shift.L,  # type: ignore[attr-defined]
+                                PsiFactor=shift.psi_f, JFactor=shift.J, BFactor=shift.B)  # type: ignore[attr-defined]
             self.advance(1)
             if progress is not None:
                 progress.update(1)  # type: ignore[attr-defined]
             if self.state is not None and self.state != State.OPERATION_ENABLED:
                 codes = ", ".join(f"0x{c:04X}" for c, _ in self.emergencies) or "none"
-                raise HostError(f"the drive left operation enabled at t = {t[j]:.3f} s ({self.state.name}; "
+                raise HostError(f"the drive left operation enabled at t = {k * slice_s:.3f} s ({self.state.name}; "
                                 f"emergencies {codes})")
         return t0
 
@@ -486,7 +477,7 @@ def run_cli(args) -> int:
     from host.report_text import metrics_table
     from host.scenario import drive_overrides, load_scenario
     from host.series_io import write_series_csv
-    from host.simulate import drive_cfg_for
+    from host.settings import command_line_settings, resolve_settings
     from host.supervisor import check_log_suffix
 
     sc = load_scenario(_scenario_path(args.scenario))
@@ -504,22 +495,25 @@ def run_cli(args) -> int:
     if (args.interface is None) != (args.channel is None):
         raise HostError("give both --interface and --channel, or neither for the embedded drive")
     bus, channel, cfg = None, "virtual0", None
-    resolved = drive_cfg_for(sc, dict(args.settings))
-    gains = args.gains or resolved.gains
+    cli = command_line_settings(args.settings, {"gains": ("--gains", args.gains),
+                                                "tick_hz": ("--tick-hz", args.tick_hz)})
+    resolved = resolve_settings(sc, cli).cfg  # defaults < scenario [drive] < command line, as pmsm-host run
+    gains = resolved.gains
     if args.interface is None:
         cfg = resolved
     else:
         if args.settings or drive_overrides(sc):
-            ignored = sorted({*dict(args.settings), *drive_overrides(sc)})
-            print(f"warning: drive settings {', '.join(ignored)} are not sent to an external drive; "
-                  "start pmsm-drive with --set for them", file=sys.stderr)
+            ignored = sorted({*dict(args.settings), *drive_overrides(sc)} - {"gains", "tick_hz"})
+            if ignored:
+                print(f"warning: drive settings {', '.join(ignored)} are not sent to an external drive; "
+                      "start pmsm-drive with --set for them", file=sys.stderr)
         bus, channel = open_bus(args.interface, args.channel, args.bitrate, args.bus_option), str(args.channel)
     slices = int(round(sc.duration_s / 1e-3))
     try:
         with tqdm(total=slices, desc=f"{sc.name} {args.controller} (CANopen)", unit="ms", disable=None,
                   file=sys.stderr, leave=False) as bar:
             result = run_scenario(sc, args.controller, gains, log_path, bus=bus, channel=channel,
-                                  node_id=args.node_id, pacing=args.pacing, tick_hz=args.tick_hz or 10_000,
+                                  node_id=args.node_id, pacing=args.pacing, tick_hz=resolved.tick_hz,
                                   drive_cfg=cfg, progress=bar)
     finally:
         if bus is not None:

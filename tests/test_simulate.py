@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from host.scenario import load_scenario
@@ -58,20 +59,26 @@ def _cli(*args, cwd=ROOT):
 
 
 def test_simulate_cli_writes_series_plot_and_json(tmp_path):
-    proc = _cli("simulate", str(CASE2), "--controller", "ptsmc", "--out", str(tmp_path), "--json")
+    proc = _cli("simulate", str(CASE2), "--controller", "ptsmc", "--out", str(tmp_path), "--json", "--csv")
     assert proc.returncode == 0, proc.stderr
     payload = json.loads(proc.stdout)
     assert payload["scenario"] == "case2_step" and payload["controller"] == "ptsmc"
     assert len(payload["metrics"]) == 14 and payload["metrics"]["settling_time_s"] > 0
     assert (tmp_path / "speed_iq.png").stat().st_size > 10_000
+    keys = ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L"]
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0]
-    assert header.split(",") == ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q",
-                                 "T_e", "T_L"]
+    assert header.split(",") == keys
+    with np.load(tmp_path / "timeseries.npz") as data:  # the binary series: every tick, the same columns
+        assert sorted(data.files) == sorted(keys) and data["t"].size == 6000
+        csv_rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+        assert np.allclose(csv_rows[:, 2], data["omega"], rtol=1e-8)
 
 
 def test_simulate_cli_drive_settings_override(tmp_path):
-    fast = _cli("simulate", str(CASE2), "--json", "--out", str(tmp_path / "a"), "--set", "current_limit_a=35")
-    slow = _cli("simulate", str(CASE2), "--json", "--out", str(tmp_path / "b"), "--set", "current_limit_a=15")
+    fast = _cli("simulate", str(CASE2), "--controller", "ptasmsc-v2",
+                "--json", "--out", str(tmp_path / "a"), "--set", "current_limit_a=35")
+    slow = _cli("simulate", str(CASE2), "--controller", "ptasmsc-v2",
+                "--json", "--out", str(tmp_path / "b"), "--set", "current_limit_a=15")
     t_fast = json.loads(fast.stdout)["metrics"]["rise_time_s"]
     t_slow = json.loads(slow.stdout)["metrics"]["rise_time_s"]
     assert t_slow > 2 * t_fast  # less current, proportionally slower acceleration
