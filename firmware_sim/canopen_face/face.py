@@ -93,6 +93,7 @@ class CanopenFace:
         self.node_id = node_id
         self.lockstep = lockstep
         self._bench = bench
+        self._bench_status_id = bench.codec.frame_id("BenchStatus") if bench is not None else None
         self.store = ObjectStore(load_od(node_id))
         self.sdo = SdoServer(self.store)
         self.pdo = PdoEngine(self.store)
