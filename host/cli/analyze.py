@@ -78,6 +78,10 @@ def _do_analyze(args: argparse.Namespace) -> int:
                                     f"({meta.get('scenario')}), whose file differs from {sc.path}: give that "
                                     "scenario, or drop --scenario to use it")
     node_id = args.node_id if args.node_id is not None else int(meta.get("node_id", 1))
+    if meta.get("protocol") == "canopen":
+        from host.canopen_master import analyze_cli
+
+        return analyze_cli(args, sc, meta, node_id)
     out = args.out or args.log.parent
     duration_ticks = int(round(sc.duration_s * 1000))
     envelope = PlotEnvelope(SERIES_KEYS, duration_ticks)

@@ -55,7 +55,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-i", "--interface", default=None, help="python-can interface (default: embedded virtual bus)")
     p.add_argument("-c", "--channel", default=None, help="channel, e.g. vcan0")
     add_bus_options(p)
-    p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (default 1)")
+    p.add_argument("--protocol", choices=("dbc", "canopen"), default="dbc",
+                   help="the drive's face: dbc (default) or canopen (canopen package as master; docs/canopen.md)")
+    p.add_argument("--node-id", type=int, default=1, help="drive node id 1..31 (dbc) or 1..127 (canopen) (default 1)")
     p.add_argument("--tick-hz", type=int, default=None,
                    help="drive tick rate, same as --set tick_hz=N (embedded: built so; external: checked over CAN)")
     p.add_argument("--pacing", choices=PACINGS, default="lockstep", help="default lockstep")
@@ -69,6 +71,10 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do_run(args: argparse.Namespace) -> int:
+    if args.protocol == "canopen":
+        from host.canopen_master import run_cli
+
+        return run_cli(args)
     from host.limits import check_bus_ranges
     from host.plot import plot_runs
     from host.report_text import metrics_table
