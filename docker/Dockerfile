@@ -27,10 +27,34 @@
 ARG BASE=python:3.11-slim
 FROM ${BASE}
 
-# can-utils: candump/cansend/canplayer for looking at the bus from inside a
-# container; iproute2: `ip link` to check the interface.  Installed only when
-# the base lacks them (the local base has them, and may have no reachable
-# package mirror configured).
+# Settings first, so that every later layer (and the build cache) shares them.
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    VIRTUAL_ENV=/opt/pmsm-drive-emu \
+    PATH=/opt/pmsm-drive-emu/bin:$PATH \
+    NUMBA_CACHE_DIR=/tmp/numba-cache
+WORKDIR /app
+VOLUME ["/logs"]
+# Default: the drive.  The host supervisor is `--entrypoint pmsm-host`.
+ENTRYPOINT ["pmsm-drive"]
+CMD ["--interface", "socketcan", "--channel", "vcan0", "--node-id", "1", "--pacing", "realtime"]
+ARG PIP_INDEX_URL
+ARG PIP_EXTRA_INDEX_URL
+ARG PIP_TRUSTED_HOST
+ARG PIP_CERT
+
+# System tools, the venv and the project's dependencies, read from pyproject.toml alone: a change of
+# the code reuses this layer.
+# - can-utils (candump/cansend/canplayer, to look at the bus from inside a container) and iproute2
+#   (`ip link`): installed only when the base lacks them (the local base has them, and may have no
+#   reachable package mirror configured);
+# - the project lives in its own venv, the same on every base (a distribution's python3 refuses
+#   `pip install` into the system site, PEP 668);
+# - the build backend (build-system.requires) goes into the venv too, so the project's own install
+#   below needs no network.
+COPY pyproject.toml /app/
 RUN if command -v candump > /dev/null && command -v ip > /dev/null; then \
         echo "can-utils and iproute2 are in the base image"; \
     else \
@@ -38,41 +62,23 @@ RUN if command -v candump > /dev/null && command -v ip > /dev/null; then \
         && apt-get install -y --no-install-recommends can-utils iproute2 \
         && rm -rf /var/lib/apt/lists/*; \
     fi \
- && python3 -c 'import sys; assert sys.version_info >= (3, 11), "BASE needs Python >= 3.11, has " + sys.version'
+ && python3 -c 'import sys; assert sys.version_info >= (3, 11), "BASE needs Python >= 3.11, has " + sys.version' \
+ && python3 -m venv "$VIRTUAL_ENV" \
+ && python -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb")); \
+print("\n".join(p["build-system"]["requires"] + p["project"]["dependencies"]))' > /tmp/requirements.txt \
+ && pip install -r /tmp/requirements.txt \
+ && rm /tmp/requirements.txt
 
-ENV PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    VIRTUAL_ENV=/opt/pmsm-drive-emu \
-    PATH=/opt/pmsm-drive-emu/bin:$PATH
-
-# The project lives in its own venv: the same on every base (a distribution's
-# python3 refuses `pip install` into the system site, PEP 668).
-RUN python3 -m venv "$VIRTUAL_ENV"
-
-WORKDIR /app
-# What `pip install .` and the runs need (explicit, so the image is the same
-# whichever builder is used and whatever lies around in the work tree).
-COPY pyproject.toml README.md /app/
-COPY firmware_sim /app/firmware_sim
-COPY host /app/host
+# The project itself, from the repository's files (explicit, so the image is the same whichever
+# builder is used and whatever lies around in the work tree).  firmware_sim/can_node/dbc is a link to
+# /app/dbc: the wheel carries the databases as package data.  `pip install .` (not -e): the image runs
+# the installed package, as a user's would.
+COPY README.md /app/
 COPY dbc /app/dbc
 COPY scenarios /app/scenarios
-# firmware_sim/can_node/dbc is a link to /app/dbc: the wheel carries the databases as package data.
-# `pip install .` (not -e): the image runs the installed package, as a user's would.
-ARG PIP_INDEX_URL
-ARG PIP_EXTRA_INDEX_URL
-ARG PIP_TRUSTED_HOST
-ARG PIP_CERT
-RUN pip install . \
+COPY host /app/host
+COPY firmware_sim /app/firmware_sim
+RUN pip install --no-deps --no-build-isolation . \
+ && pip check \
  && pmsm-drive --help > /dev/null \
  && pmsm-host --help > /dev/null
-
-# numba's on-disk cache of compiled functions: somewhere writable.
-ENV NUMBA_CACHE_DIR=/tmp/numba-cache
-VOLUME ["/logs"]
-
-# Default: the drive.  The host supervisor is `--entrypoint pmsm-host`.
-ENTRYPOINT ["pmsm-drive"]
-CMD ["--interface", "socketcan", "--channel", "vcan0", "--node-id", "1", "--pacing", "realtime"]

@@ -297,6 +297,9 @@ WORK=$(mktemp -d "$CACHE/work.XXXXXX")
 mkdir -p "$WORK/image" "$WORK/outside" "$WORK/logs"
 new_container pmsm-lane-drive
 new_container pmsm-lane-host
+# `buildah run` puts a scratch volume on each VOLUME of the image and lets it win over `-v` at the same
+# path; the host container's /logs must be the folder mounted from here, as with `docker run -v`.
+"${BUILDAH[@]}" config --volume /logs- pmsm-lane-host
 
 step "--help in the image"
 help_ok() {  # help_ok PROGRAM: PROGRAM --help exits 0 and prints its usage
@@ -341,3 +344,81 @@ TOL=(--rel 0 --abs 0)
 [[ ${V_IN#* } == "${V_OUT#* }" ]] || { TOL=(--rel 1e-3 --abs 1e-5); log "package versions differ: tolerance ${TOL[*]}"; }
 check "demo metrics: image == outside" "$OUT_BIN/python" "$REPO/docker/compare_metrics.py" "${TOL[@]}" \
     --label demo "$WORK/image/demo.json" "$WORK/outside/demo.json"
+
+step "drive and host containers over a bus"
+# Both containers run inside one private network namespace made here (`unshare -n`): it has only lo,
+# with multicast routed to it, so udp_multicast frames never leave this machine.  The drive's
+# container gets $WORK/bus (its stderr, its exit status, the stop signal); the host's gets $WORK/logs,
+# where its candump log lands for the analysis outside.
+mkdir -p "$WORK/bus"
+BUS_SCRIPT=$(cat <<'SH'
+set -u
+ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 97
+if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+# the drive: stopped with SIGTERM once /bus/stop appears, its own exit status kept in /bus/drive.rc
+"${BUILDAH[@]}" run --isolation chroot -v "$WORK/bus:/bus" pmsm-lane-drive -- sh -c '
+    pmsm-drive --interface udp_multicast --channel "$1" --pacing lockstep 2> /bus/drive.err &
+    p=$!
+    while [ ! -e /bus/stop ] && kill -0 "$p" 2> /dev/null; do sleep 0.1; done
+    kill -TERM "$p" 2> /dev/null
+    wait "$p"; echo $? > /bus/drive.rc' sh "$GROUP" &
+DRIVE=$!
+trap 'touch "$WORK/bus/stop"; wait "$DRIVE"' EXIT
+ready=0
+for _ in $(seq 1 1200); do
+    grep -q "pmsm-drive: node" "$WORK/bus/drive.err" 2> /dev/null && { ready=1; break; }
+    kill -0 "$DRIVE" 2> /dev/null || break
+    sleep 0.1
+done
+[ "$ready" = 1 ] || { echo "the drive did not come up" >&2; cat "$WORK/bus/drive.err" >&2; exit 98; }
+"${BUILDAH[@]}" run --isolation chroot -v "$WORK/logs:/logs" pmsm-lane-host -- \
+    timeout -s INT 300 pmsm-host run "$SCENARIO" --interface udp_multicast --channel "$GROUP" \
+        --controller "$CONTROLLER" --json --log /logs/run.log --out /logs/out \
+    > "$WORK/logs/host.json" 2> "$WORK/logs/host.err"
+echo $? > "$WORK/logs/host.rc"
+SH
+)
+bus_run() {
+    # BUILDAH is an array: hand it over as a declaration the inner shell re-reads
+    timeout -s TERM 600 unshare -n env WORK="$WORK" GROUP="$GROUP" SCENARIO="$SCENARIO" CONTROLLER="$CONTROLLER" \
+        BUILDAH_DECL="$(declare -p BUILDAH)" bash -c 'eval "$BUILDAH_DECL"; '"$BUS_SCRIPT" \
+        || { echo "    bus script exited $?" >&2; return 1; }
+}
+file_is() { [[ -f $1 && $(cat "$1") == "$2" ]] || { echo "    $1: '$(cat "$1" 2>/dev/null)', expected '$2'" >&2; return 1; }; }
+check "drive and host containers ran over udp_multicast in a private netns" bus_run
+check "host container exited 0" file_is "$WORK/logs/host.rc" 0
+check "drive container exited 0 on SIGTERM" file_is "$WORK/bus/drive.rc" 0
+[[ -s $WORK/logs/host.err ]] && sed 's/^/    host: /' "$WORK/logs/host.err" | tail -n 5
+log_complete() {  # the log and its meta file are on the host side of the mount, and complete
+    "$OUT_BIN/python" -c '
+import json, sys
+meta = json.load(open(sys.argv[1] + ".meta.json"))
+lines = sum(1 for _ in open(sys.argv[1]))
+print("    " + sys.argv[1] + ":", lines, "lines, meta:", meta["frames"], "frames, complete:", meta["complete"])
+sys.exit(0 if meta["complete"] and lines >= meta["frames"] > 1000 else 1)' "$WORK/logs/run.log"
+}
+check "the host's log, read outside the image, is complete" log_complete
+analyze_out() {
+    (cd "$REPO" && timeout 300 "$OUT_BIN/pmsm-host" analyze "$WORK/logs/run.log" --scenario "$SCENARIO" --json \
+        --out "$WORK/outside/analyzed") > "$WORK/outside/analyzed.json" 2> "$WORK/outside/analyzed.err" \
+        || { tail -n 20 "$WORK/outside/analyzed.err" >&2; return 1; }
+}
+check "pmsm-host analyze of that log outside the image" analyze_out
+check "analysis outside == what the host container printed" "$OUT_BIN/python" "$REPO/docker/compare_metrics.py" \
+    --label analyze "$WORK/outside/analyzed.json" "$WORK/logs/host.json"
+# Across processes the frames are those of the embedded run, the stamps are not: iae depends on the
+# sub-µs part of each run's wall-clock epoch (see tests/test_udp_multicast.py), so it is left out.
+check "bus run metrics == embedded demo (rel 1e-3, abs 1e-5)" "$OUT_BIN/python" "$REPO/docker/compare_metrics.py" \
+    --rel 1e-3 --abs 1e-5 --ignore iae --label bus "$WORK/logs/host.json" "$WORK/outside/demo.json"
+
+step ""
+echo "== $ME: summary"
+printf '    %s\n' "${SUMMARY[@]}"
+echo "    base:  $BASE_REF"
+echo "    image: $IMAGE, $(awk -v b="$IMAGE_SIZE" 'BEGIN { printf "%.0f MB (%d bytes)", b / 1e6, b }')"
+if [[ $FAILED == 0 ]]; then
+    echo "$ME: all checks passed in $(since "$T_START") s"
+else
+    echo "$ME: FAILED (see above) after $(since "$T_START") s"
+    exit 1
+fi
