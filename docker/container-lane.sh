@@ -202,6 +202,28 @@ pick_base() {  # sets BASE_REF
 # ---------------------------------------------------------------------------
 # 3. Build
 # ---------------------------------------------------------------------------
+readonly KEY_LABEL="org.pmsm-drive-emu.lane-key"
+build_key() {  # what the image is made of: Dockerfile, ignore file, base image, build arguments, files
+    # The files are those the Dockerfile's `source` stage copies, as git sees them (tracked or new,
+    # not ignored: .gitignore leaves out caches and bytecode, as the ignore file does); without git
+    # there is no key and the image is always built.
+    git -C "$REPO" rev-parse --is-inside-work-tree > /dev/null 2>&1 || return 0
+    local paths
+    mapfile -t paths < <(awk '/^FROM /{ s = ($3 == "AS" && $4 == "source") } s && $1 == "COPY" { for (i = 2; i < NF; i++) print $i }' \
+                         "$REPO/docker/Dockerfile")
+    [[ ${#paths[@]} -gt 0 ]] || return 0
+    {
+        cat "$REPO/docker/Dockerfile" "$REPO/docker/Dockerfile.dockerignore"
+        "${PODMAN[@]}" image inspect --format '{{.Id}}' "$BASE_REF"
+        printf '%s\n' "$@"
+        (cd "$REPO" && git ls-files -z --cached --others --exclude-standard -- "${paths[@]}" | LC_ALL=C sort -z \
+            | while IFS= read -r -d '' f; do
+                  if [[ -L $f ]]; then printf 'link %s -> %s\n' "$f" "$(readlink "$f")"
+                  elif [[ -f $f ]]; then printf '%s %s\n' "$(sha256sum < "$f" | cut -c1-64)" "$f"; fi
+              done)
+    } | sha256sum | cut -c1-16
+}
+
 build_image() {
     local mounts=() args=() f
     # CA certificates and pip configuration of the host, read-only, at the same paths (the
@@ -219,15 +241,29 @@ build_image() {
     for f in PIP_INDEX_URL PIP_EXTRA_INDEX_URL PIP_TRUSTED_HOST PIP_CERT; do
         [[ -n ${!f:-} ]] && args+=(--build-arg "$f=${!f}")
     done
+    args+=(--build-arg "BASE=$BASE_REF")
+
+    # With vfs storage even a build whose every step is cached copies each layer (minutes for this
+    # image): an image made from the very same inputs is used as it is.
+    local key have=""
+    key=$(build_key "${args[@]}")
+    if [[ -n $key ]] && image_exists "$IMAGE"; then
+        have=$("${PODMAN[@]}" image inspect --format "{{index .Labels \"$KEY_LABEL\"}}" "$IMAGE" 2>/dev/null || true)
+    fi
+    if [[ -n $key && $have == "$key" && -z ${PMSM_CONTAINER_REBUILD:-} ]]; then
+        echo "    $IMAGE is up to date: built by podman from this Dockerfile, base, build arguments and files"
+        echo "    (key $key); no rebuild (PMSM_CONTAINER_REBUILD=1 forces one)"
+        return
+    fi
     log "podman build (base $BASE_REF); log: $CACHE/build.log"
-    if ! (cd "$REPO" && timeout 1200 nice "${PODMAN[@]}" build --isolation chroot --pull=never --layers \
-            --build-arg "BASE=$BASE_REF" "${args[@]}" "${mounts[@]}" \
+    if ! (cd "$REPO" && timeout 1800 nice "${PODMAN[@]}" build --isolation chroot --pull=never --layers \
+            "${args[@]}" "${mounts[@]}" ${key:+--label "$KEY_LABEL=$key"} \
             --ignorefile docker/Dockerfile.dockerignore -f docker/Dockerfile -t "$IMAGE" .) \
             > "$CACHE/build.log" 2>&1; then
         tail -n 40 "$CACHE/build.log" >&2
         die 125 "podman build failed"
     fi
-    grep -E '^(STEP|--> Using cache|COMMIT)' "$CACHE/build.log" | sed 's/^/    /' || true
+    grep -E '^(STEP|--> Using cache|COMMIT)' "$CACHE/build.log" | cut -c1-110 | sed 's/^/    /' || true
     # the previous lane image and its layers, now untagged
     "${PODMAN[@]}" image prune -f > /dev/null 2>&1 || true
 }
@@ -267,8 +303,10 @@ check() {  # check WHAT COMMAND...: run a check, report it, remember a failure
 }
 
 # ---------------------------------------------------------------------------
-# Main
+# Main (a function: bash reads all of it before running it, so an edit of this
+# file while a lane runs cannot change what that lane does)
 # ---------------------------------------------------------------------------
+main() {
 mkdir -p "$CACHE"
 exec 8> "$CACHE/.lock"
 flock -w 1800 8 || die 125 "another container lane holds $CACHE/.lock"
@@ -420,5 +458,9 @@ if [[ $FAILED == 0 ]]; then
     echo "$ME: all checks passed in $(since "$T_START") s"
 else
     echo "$ME: FAILED (see above) after $(since "$T_START") s"
-    exit 1
+    return 1
 fi
+}
+
+main "$@"
+exit $?
