@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench repro vcan-test clean
+.PHONY: demo test lint bench repro vcan-test container-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ repro: $(STAMP)
 ## vcan-test: the integration suite on real vcan0 (inside a qemu VM where the kernel lacks CAN)
 vcan-test: $(STAMP)
 	docker/with-vcan.sh $(abspath $(BIN))/python -m pytest -q tests/vcan
+
+## container-test: build docker/Dockerfile with podman and check the image (docker/README.md, section 5; root)
+container-test: $(STAMP)
+	docker/container-lane.sh
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -76,7 +76,7 @@ T_START=$(now)
 STEP_NAME="" STEP_T0=""
 SUMMARY=()
 step() {  # step NAME: close the previous step (recording its duration) and open the next
-    if [[ -n $STEP_NAME ]]; then SUMMARY+=("$(printf '%-34s %6s s' "$STEP_NAME" "$(since "$STEP_T0")")"); fi
+    if [[ -n $STEP_NAME ]]; then SUMMARY+=("$(printf '%-42s %6s s' "$STEP_NAME" "$(since "$STEP_T0")")"); fi
     STEP_NAME=$1 STEP_T0=$(now)
     [[ -n $STEP_NAME ]] && echo "== $ME: $STEP_NAME"
     return 0
