@@ -86,6 +86,7 @@ print("\n".join(p["build-system"]["requires"] + p["project"]["dependencies"]))' 
 # would, with the DBCs as its package data.
 COPY --from=source /app /app
 RUN pip install --no-deps --no-build-isolation . \
+ && rm -rf build ./*.egg-info \
  && pip check \
  && pmsm-drive --help > /dev/null \
  && pmsm-host --help > /dev/null

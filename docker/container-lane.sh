@@ -449,6 +449,11 @@ check "analysis outside == what the host container printed" "$OUT_BIN/python" "$
 check "bus run metrics == embedded demo (rel 1e-3, abs 1e-5)" "$OUT_BIN/python" "$REPO/docker/compare_metrics.py" \
     --rel 1e-3 --abs 1e-5 --ignore iae --label bus "$WORK/logs/host.json" "$WORK/outside/demo.json"
 
+step "remove the working containers"
+local c
+for c in "${CONTAINERS[@]}"; do "${BUILDAH[@]}" rm "$c" > /dev/null 2>&1 || true; done
+CONTAINERS=()
+
 step ""
 echo "== $ME: summary"
 printf '    %s\n' "${SUMMARY[@]}"
