@@ -161,8 +161,8 @@ make_local_base() {  # make_local_base TAG: debootstrap + podman import, cached 
         "$root/usr/bin/python3" -c 'import sys, venv; assert sys.version_info >= (3, 11)' \
             || die 125 "the debootstrapped python3 is not a Python >= 3.11 with venv"
         # what an image does not need: downloaded packages, package lists, logs
-        rm -rf "$root"/var/cache/apt/archives/*.deb "$root"/var/lib/apt/lists/* "$root"/var/log/* \
-               "$root"/tmp/* "$root"/dev/*
+        rm -rf "${root:?}"/var/cache/apt/archives/*.deb "${root:?}"/var/lib/apt/lists/* "${root:?}"/var/log/* \
+               "${root:?}"/tmp/* "${root:?}"/dev/*
         tar --numeric-owner -C "$root" -cf "$tarball.new" .
         mv "$tarball.new" "$tarball"
         rm -rf "$root"
@@ -306,6 +306,7 @@ check() {  # check WHAT COMMAND...: run a check, report it, remember a failure
 # Main (a function: bash reads all of it before running it, so an edit of this
 # file while a lane runs cannot change what that lane does)
 # ---------------------------------------------------------------------------
+# shellcheck disable=SC2317  # the check functions below are called through check()
 main() {
 mkdir -p "$CACHE"
 exec 8> "$CACHE/.lock"
@@ -313,9 +314,11 @@ flock -w 1800 8 || die 125 "another container lane holds $CACHE/.lock"
 
 step "host packages"
 need_commands podman:podman buildah:buildah unshare:util-linux ip:iproute2 timeout:coreutils
-# the run state of an interrupted lane (the lock says none is running)
+# the run state and working containers of an interrupted lane (the lock says none is running; the
+# storage is the lane's own)
 rm -rf "$RUNROOT"
 mkdir -p "$RUNROOT"
+if [[ -d $STORE ]]; then "${BUILDAH[@]}" rm --all > /dev/null 2>&1 || true; fi
 
 step "base image"
 pick_base
@@ -403,7 +406,7 @@ if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespac
 DRIVE=$!
 trap 'touch "$WORK/bus/stop"; wait "$DRIVE"' EXIT
 ready=0
-for _ in $(seq 1 1200); do
+for _ in $(seq 1 2400); do   # 240 s: numba compiles the drive first
     grep -q "pmsm-drive: node" "$WORK/bus/drive.err" 2> /dev/null && { ready=1; break; }
     kill -0 "$DRIVE" 2> /dev/null || break
     sleep 0.1
@@ -417,6 +420,7 @@ echo $? > "$WORK/logs/host.rc"
 SH
 )
 bus_run() {
+    # shellcheck disable=SC2016  # $BUILDAH_DECL is for the inner shell
     # BUILDAH is an array: hand it over as a declaration the inner shell re-reads
     timeout -s TERM 600 unshare -n env WORK="$WORK" GROUP="$GROUP" SCENARIO="$SCENARIO" CONTROLLER="$CONTROLLER" \
         BUILDAH_DECL="$(declare -p BUILDAH)" bash -c 'eval "$BUILDAH_DECL"; '"$BUS_SCRIPT" \
@@ -467,5 +471,4 @@ else
 fi
 }
 
-main "$@"
-exit $?
+main "$@"; exit $?
