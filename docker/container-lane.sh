@@ -168,7 +168,7 @@ make_local_base() {  # make_local_base TAG: debootstrap + podman import, cached 
         rm -rf "$root"
     fi
     log "podman import $tarball -> $tag"
-    timeout 300 "${PODMAN[@]}" import \
+    timeout 300 "${PODMAN[@]}" import --quiet \
         --change "ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin" \
         --change "ENV LANG=C.UTF-8" \
         --change "LABEL org.opencontainers.image.description=\"pmsm-drive-emu local base: Debian $BASE_SUITE minbase + $BASE_PACKAGES\"" \
