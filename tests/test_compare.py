@@ -113,10 +113,13 @@ def test_signal_by_signal_with_tolerances(logs, capsys):
 
 
 def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
-    # drop the first 5 frames: no longer lockstep-aligned, so auto picks signals
+    # drop the frames of the first time stamp (the host's bring-up frames all carry the drive's time 0)
+    # and 5 more: the time base moves, the logs are no longer lockstep-aligned, so auto picks signals
     lines = logs["a"].read_text().splitlines()
+    first_stamp = lines[0].split()[0]
+    later = next(i for i, line in enumerate(lines) if line.split()[0] != first_stamp)
     shifted = tmp_path / "shifted.log"
-    shifted.write_text("\n".join(lines[5:]) + "\n")
+    shifted.write_text("\n".join(lines[later + 5:]) + "\n")
     result = compare_logs(logs["a"], shifted, CompareOptions(signals=("Heartbeat.State",)))
     assert result.mode == "signals"
     assert main(["compare", str(logs["a"]), str(shifted), "--mode", "frames"]) == 1
@@ -131,7 +134,8 @@ def test_an_extra_frame_is_named(logs, tmp_path, capsys):
     extra.write_text("\n".join([*lines[:2], f"{stamp} virtual0 021#0100140000000000 R", *lines[2:]]) + "\n")
     assert main(["compare", str(logs["a"]), str(extra)]) == 1
     out = capsys.readouterr().out
-    assert "(frames): frame 3: A has " in out and "B has Heartbeat@1 (0x021) at t = 0.001000 s" in out
+    t_extra = float(stamp.strip("()")) - float(lines[0].split()[0].strip("()"))
+    assert "(frames): frame 3: A has " in out and f"B has Heartbeat@1 (0x021) at t = {t_extra:.6f} s" in out
 
 
 def test_truncated_run_names_the_end(logs, tmp_path, capsys):
