@@ -1,0 +1,148 @@
+"""Several axes on one bus: ``pmsm-drive --node-id 1,2,3`` and the fixture's several drives.
+
+Each axis has its own plant, node, watchdog and telemetry; the tests check that three axes follow three
+different profiles at once and that a host falling silent for one node trips that node only.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import can
+import pytest
+
+from examples.customer_app.spindle import Spindle
+from firmware_sim.can_node import Codec, Decoded
+from firmware_sim.can_node.cia402 import State
+from firmware_sim.can_node.node_cli import node_main
+from firmware_sim.errors import ConfigError
+from firmware_sim.testing import AxisCfg, parse_node_ids
+from host.testing import DriveRig
+
+PROFILES = {1: (50.0, 100.0), 2: (-80.0, -40.0), 3: (120.0, 20.0)}
+"""Speed (rad/s) of each node in the first and the second half of the run."""
+
+
+def _run(rig: DriveRig, apps: dict[int, Spindle], seconds: float, silent: frozenset[int] = frozenset()) -> None:
+    handles = {h.node_id: h for h in rig.handles}
+    for _ in range(round(seconds / 0.01)):
+        for n, app in apps.items():
+            if n not in silent:
+                app.step()
+        for h in handles.values():
+            h.advance(0.01)
+
+
+@pytest.fixture
+def three_axes():
+    rig = DriveRig()
+    handles = {n: rig.start(n) for n in PROFILES}
+    buses = {n: can.Bus(**rig.bus_kwargs) for n in PROFILES}
+    apps = {n: Spindle(buses[n], node_id=n) for n in PROFILES}
+    try:
+        yield rig, handles, apps
+    finally:
+        for bus in buses.values():
+            bus.shutdown()
+        rig.close()
+
+
+def test_three_axes_follow_three_profiles(three_axes):
+    rig, handles, apps = three_axes
+    for n, app in apps.items():
+        app.start()
+        app.speed_rad_s = PROFILES[n][0]
+    _run(rig, apps, 0.8)
+    for n in PROFILES:
+        assert handles[n].truth().speed == pytest.approx(PROFILES[n][0], abs=2.0), n
+        app_speed = apps[n].speed_rad_s
+        apps[n].speed_rad_s = PROFILES[n][1]
+        assert app_speed != apps[n].speed_rad_s
+    _run(rig, apps, 0.8)
+    for n in PROFILES:
+        assert handles[n].state == State.OPERATION_ENABLED
+        assert handles[n].truth().speed == pytest.approx(PROFILES[n][1], abs=2.0), n
+        assert apps[n].measured_speed == pytest.approx(PROFILES[n][1], abs=2.0), n
+        # each node accepted only its own host's frames
+        assert handles[n].counters()["accepted:SpeedSetpoint"] == 160
+
+
+def test_a_silent_host_trips_only_its_node(three_axes):
+    rig, handles, apps = three_axes
+    for n, app in apps.items():
+        app.start()
+        app.speed_rad_s = PROFILES[n][0]
+    _run(rig, apps, 0.5)
+    _run(rig, apps, 0.3, silent=frozenset({2}))  # the host of node 2 falls silent for 300 ms
+    assert handles[2].state == State.FAULT and handles[2].fault_code == 5  # CommandTimeout
+    for n in (1, 3):
+        assert handles[n].state == State.OPERATION_ENABLED and handles[n].fault_code == 0
+        assert handles[n].truth().speed == pytest.approx(PROFILES[n][0], abs=2.0)
+    assert abs(handles[2].truth().speed) < abs(PROFILES[2][0])  # node 2 is coasting down
+
+
+def test_telemetry_periods_per_axis():
+    rig = DriveRig()
+    try:
+        fast = rig.start(1)
+        slow = rig.start(2, telemetry_ms={"TelemetrySpeed": 10, "TelemetryCurrent": 0, "BenchStatus": 100})
+        tap = can.Bus(**rig.bus_kwargs)
+        fast.advance(0.1)
+        slow.advance(0.1)
+        counts: dict[tuple[int, str], int] = {}
+        codecs = (Codec(1), Codec(2))
+        while (msg := tap.recv(timeout=0.0)) is not None:
+            for codec in codecs:
+                d = codec.decode_or_error(msg, e2e=False)
+                if isinstance(d, Decoded):
+                    counts[codec.node_id, d.name] = counts.get((codec.node_id, d.name), 0) + 1
+        tap.shutdown()
+        assert counts[1, "TelemetrySpeed"] == 100 and counts[2, "TelemetrySpeed"] == 10
+        assert counts[1, "TelemetryCurrent"] == 100 and (2, "TelemetryCurrent") not in counts
+        assert counts[1, "BenchStatus"] == 100 and counts[2, "BenchStatus"] == 1
+        assert slow.node.core.read_param(0x0051) == 10.0 and fast.node.core.read_param(0x0051) == 1.0
+    finally:
+        rig.close()
+
+
+def test_node_id_lists():
+    assert parse_node_ids("1,2, 3") == [1, 2, 3]
+    for bad in ("1,1", "1,x", ""):
+        with pytest.raises(ConfigError):
+            parse_node_ids(bad)
+    with pytest.raises(ConfigError, match="unknown messages"):
+        AxisCfg(telemetry_ms={"Telemetry": 10})
+
+
+def test_pmsm_drive_runs_every_listed_axis():
+    """``pmsm-drive -i virtual --node-id 1,2 --node-id 3``: three axes in one process, each heard on the bus."""
+    channel = f"multi-axis-cli-{threading.get_ident()}"
+    tap = can.Bus(interface="virtual", channel=channel)
+    try:
+        rc = node_main(["--interface", "virtual", "--channel", channel, "--node-id", "1,2", "--node-id", "3",
+                        "--pacing", "lockstep", "--duration", "0.6"])
+        assert rc == 0
+        seen = set()
+        while (msg := tap.recv(timeout=0.0)) is not None:
+            for n in (1, 2, 3, 4):
+                d = Codec(n).decode_or_error(msg, e2e=False)
+                if isinstance(d, Decoded) and d.name == "Heartbeat":
+                    seen.add(n)
+        assert seen == {1, 2, 3}
+    finally:
+        tap.shutdown()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--node-id", "1,1"], "must differ"),
+    (["--node-id", "1", "--node-id", "1"], "must differ"),
+    (["--node-id", "1,a"], "whole numbers"),
+    (["--node-id", "40"], "node id must be 1..31"),
+    (["--telemetry-ms", "TelemetrySpeed"], "MESSAGE=MS"),
+    (["--telemetry-ms", "Nope=10"], "unknown messages"),
+])
+def test_pmsm_drive_usage_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        node_main(["--interface", "virtual", "--channel", "usage", "--pacing", "lockstep", *argv])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
