@@ -126,13 +126,16 @@ class Axis:
 
     @property
     def drive(self) -> Drive:
+        """The axis's emulated drive (plant and firmware)."""
         return self.face.core.drive
 
     @property
     def alive(self) -> bool:
+        """The pacing thread is running."""
         return self._thread.is_alive()
 
     def start(self) -> Axis:
+        """Start the pacing thread; returns the axis."""
         self._thread.start()
         return self
 

@@ -81,10 +81,12 @@ class DriveHandle:
 
     @property
     def bus_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``can.Bus`` for a connection to the drive's bus."""
         return self._rig.bus_kwargs
 
     @property
     def in_process(self) -> bool:
+        """The drive runs in this process (virtual bus), not as a ``pmsm-drive`` process."""
         return self._axis is not None
 
     # --- the drive, in this process -------------------------------------------------------------------
@@ -107,6 +109,7 @@ class DriveHandle:
 
     @property
     def fault_code(self) -> int:
+        """Latched fault code (``firmware_sim.core.FAULT_NAMES``), 0 for none."""
         if self._axis is not None:
             return self._axis.face.core.fault_code
         self._drain()
@@ -161,6 +164,7 @@ class DriveHandle:
         self._send_bench("BenchNoise", SpeedStd=speed_std, CurrentStd=current_std, Seed=seed)
 
     def cogging(self, harmonic6_nm: float, harmonic12_nm: float = 0.0) -> None:
+        """Cogging torque: amplitudes (N·m) of the 6th and 12th electrical harmonics."""
         self._send_bench("BenchCogging", Harmonic6Amp=harmonic6_nm, Harmonic12Amp=harmonic12_nm)
 
     def dc_link(self, volts: float) -> None:
@@ -222,6 +226,7 @@ class DriveHandle:
             self._track(msg)
 
     def wait_for_heartbeat(self, timeout_s: float) -> None:
+        """Wait (wall seconds) for the drive's first Heartbeat; RigError if it does not come or the process ends."""
         deadline = time.monotonic() + timeout_s
         while not self.heartbeat and (left := deadline - time.monotonic()) > 0:
             msg = self._bus.recv(timeout=min(left, 0.2))
@@ -233,6 +238,7 @@ class DriveHandle:
             raise RigError(f"no Heartbeat from node {self.node_id} within {timeout_s} s")
 
     def close(self) -> None:
+        """Stop the drive (thread or process) and close the handle's bus connection."""
         if self._axis is not None:
             self._axis.stop()
         if self._process is not None and self._process.poll() is None:

@@ -37,6 +37,7 @@ class FrameTail(can.Listener):
         self.total = 0
 
     def on_message_received(self, msg: can.Message) -> None:
+        """Record one received frame (python-can listener callback)."""
         with self._lock:
             self._frames.append(msg)
             self.total += 1
@@ -46,6 +47,7 @@ class FrameTail(can.Listener):
         self.on_message_received(msg)
 
     def frames(self) -> list[can.Message]:
+        """The frames kept, oldest first."""
         with self._lock:
             return list(self._frames)
 
