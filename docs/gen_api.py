@@ -33,6 +33,11 @@ def _doc(obj: object) -> str:
     return inspect.cleandoc(obj.__doc__) if obj.__doc__ else "(no docstring)"
 
 
+def _summary(obj: object) -> str:
+    """The first paragraph of a docstring, on one line."""
+    return " ".join(_doc(obj).split("\n\n")[0].split())
+
+
 def _members(cls: type) -> list[tuple[str, object]]:
     out = []
     for name, member in vars(cls).items():
@@ -51,10 +56,9 @@ def _entry(qualified: str, obj: object) -> list[str]:
         lines = [f"### class `{qualified}{_signature(obj)}`", "", f"*defined in `{where}`*", "", _doc(obj), ""]
         for name, member in _members(obj):
             if isinstance(member, property):
-                lines += [f"- **`{name}`** (property): {_doc(member).splitlines()[0]}"]
+                lines += [f"- **`{name}`** (property): {_summary(member)}"]
             else:
-                first = _doc(member).splitlines()[0]
-                lines += [f"- **`{name}{_signature(member)}`**: {first}"]
+                lines += [f"- **`{name}{_signature(member)}`**: {_summary(member)}"]
         return [*lines, ""]
     if callable(obj):
         return [f"### `{qualified}{_signature(obj)}`", "", f"*defined in `{where}`*", "", _doc(obj), ""]

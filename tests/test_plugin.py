@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib.metadata
 import re
 import threading
+from pathlib import Path
 
 import can.interfaces.virtual
 import pytest
@@ -118,4 +119,12 @@ def test_usage(pmsm_drive):
     with pytest.raises(RigError, match="whole number of 1 ms slices"):
         lock.advance(0.0005)
 ''')
+    pytester.runpytest("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
+
+
+def test_the_ten_line_test_of_docs_testing_md_passes_as_written(pytester: pytest.Pytester):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "testing.md").read_text()
+    block = re.search(r"## The 10-line test\s+```python\n(.*?)```", text, re.S).group(1)
+    assert len([line for line in block.splitlines() if line.strip()]) <= 11  # imports + a 10-line test
+    pytester.makepyfile(test_readme=block)
     pytester.runpytest("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
