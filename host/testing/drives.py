@@ -14,6 +14,7 @@ import itertools
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -73,11 +74,16 @@ class DriveHandle:
         self.node_id = cfg.node_id
         self._axis = axis
         self._process = process
-        self._bus = rig.open_bus()
-        self._codec = Codec(cfg.node_id) if cfg.protocol == "dbc" or cfg.node_id <= 31 else None
+        self._codec = Codec(cfg.node_id) if cfg.node_id <= 31 else None
+        self._watched = {self._codec.frame_id(n) for n in ("Heartbeat", "BenchStatus", "BenchSyncDone")} \
+            if self._codec is not None else set()
         self._seq = 0
+        self._changed = threading.Condition()
+        self._sync_done: dict[int, float] = {}
         self.heartbeat: dict[str, float | int] = {}
+        """Signals of the last Heartbeat of this node."""
         self.bench_status: dict[str, float | int] = {}
+        """Signals of the last BenchStatus of this node."""
 
     @property
     def bus_kwargs(self) -> dict[str, Any]:
@@ -102,7 +108,6 @@ class DriveHandle:
         """CiA 402 state: the core's (in process) or the last Heartbeat's (a separate process)."""
         if self._axis is not None:
             return self._axis.face.core.state
-        self._drain()
         if not self.heartbeat:
             raise RigError(f"no Heartbeat from node {self.node_id} yet")
         return State(int(self.heartbeat["State"]))
@@ -112,7 +117,6 @@ class DriveHandle:
         """Latched fault code (``firmware_sim.core.FAULT_NAMES``), 0 for none."""
         if self._axis is not None:
             return self._axis.face.core.fault_code
-        self._drain()
         return int(self.heartbeat.get("FaultCode", 0))
 
     def counters(self) -> dict[str, int]:
@@ -124,7 +128,6 @@ class DriveHandle:
         if self._axis is not None:
             c = self._axis.face.core.counters
             return {**c.errors, **{f"accepted:{k}": v for k, v in c.accepted.items()}}
-        self._drain()
         names = {"RxCrcErrors": "crc", "RxCounterErrors": "counter", "RxLengthErrors": "length",
                  "RxRangeErrors": "range", "RxUnknownFrames": "unknown"}
         return {kind: int(self.heartbeat.get(sig, 0)) for sig, kind in names.items()}
@@ -136,7 +139,6 @@ class DriveHandle:
             ps, pp = d.plant_state[0], d.plant_params[0]
             return PlantTruth(d.time_s, float(ps["omega"]), float(ps["i_d"]), float(ps["i_q"]), float(ps["T_e"]),
                               float(ps["T_L"]), float(pp["v_dc"]))
-        self._drain()
         nan = float("nan")
         return PlantTruth(nan, float(self.bench_status.get("TrueSpeed", nan)), nan, nan, nan,
                           float(self.bench_status.get("LoadTorque", nan)), nan)
@@ -145,9 +147,7 @@ class DriveHandle:
     def _send_bench(self, name: str, **signals: float | int) -> None:
         if self._codec is None or not self.cfg.bench:
             raise RigError(f"node {self.node_id} has no bench (bench frames address nodes 1..31 with the bench on)")
-        msg = self._codec.encode(name, **signals)
-        self._bus.send(msg, timeout=0.5)
-        self._rig.tail.add(msg)
+        self._rig.send(self._codec.encode(name, **signals))
 
     def load(self, torque_nm: float, sine_amplitude_nm: float = 0.0, sine_freq_hz: float = 0.0) -> None:
         """Load torque step (N·m), optionally plus a sine; applied at the drive's next slice boundary."""
@@ -198,47 +198,48 @@ class DriveHandle:
 
     def _sync(self, ticks: int) -> float:
         self._seq = (self._seq + 1) & 0xFFFF
-        self._send_bench("BenchSync", Ticks=ticks, Sequence=self._seq)
+        seq = self._seq
+        self._send_bench("BenchSync", Ticks=ticks, Sequence=seq)
         deadline = time.monotonic() + self._rig.reply_timeout_s + ticks * 1e-3
-        while (left := deadline - time.monotonic()) > 0:
-            msg = self._bus.recv(timeout=left)
-            if msg is None:
-                break
-            decoded = self._track(msg)
-            if decoded is not None and decoded.name == "BenchSyncDone" and decoded.signals["Sequence"] == self._seq:
-                return float(decoded.signals["DriveTimeUs"]) * 1e-6
-        raise RigError(f"node {self.node_id} did not answer BenchSync {self._seq} ({ticks} ticks)")
+        with self._changed:
+            while seq not in self._sync_done and (left := deadline - time.monotonic()) > 0:
+                self._changed.wait(left)
+            done = self._sync_done.pop(seq, None)
+            self._sync_done.clear()
+        if done is None:
+            raise RigError(f"node {self.node_id} did not answer BenchSync {seq} ({ticks} ticks)")
+        return done
 
-    def _track(self, msg: can.Message) -> Decoded | None:
-        if self._codec is None:
-            return None
+    def on_frame(self, msg: can.Message) -> None:
+        """Track this node's Heartbeat, BenchStatus and BenchSyncDone (called for every frame on the bus)."""
+        if msg.arbitration_id not in self._watched or self._codec is None:
+            return
         decoded = self._codec.decode_or_error(msg, e2e=False)
         if not isinstance(decoded, Decoded):
-            return None
-        if decoded.name == "Heartbeat":
-            self.heartbeat = decoded.signals
-        elif decoded.name == "BenchStatus":
-            self.bench_status = decoded.signals
-        return decoded
-
-    def _drain(self) -> None:
-        while (msg := self._bus.recv(timeout=0.0)) is not None:
-            self._track(msg)
+            return
+        with self._changed:
+            if decoded.name == "Heartbeat":
+                self.heartbeat = decoded.signals
+            elif decoded.name == "BenchStatus":
+                self.bench_status = decoded.signals
+            else:
+                self._sync_done[int(decoded.signals["Sequence"])] = float(decoded.signals["DriveTimeUs"]) * 1e-6
+            self._changed.notify_all()
 
     def wait_for_heartbeat(self, timeout_s: float) -> None:
         """Wait (wall seconds) for the drive's first Heartbeat; RigError if it does not come or the process ends."""
         deadline = time.monotonic() + timeout_s
-        while not self.heartbeat and (left := deadline - time.monotonic()) > 0:
-            msg = self._bus.recv(timeout=min(left, 0.2))
-            if msg is not None:
-                self._track(msg)
-            if self._process is not None and self._process.poll() is not None:
-                raise RigError(f"pmsm-drive for node {self.node_id} exited with status {self._process.returncode}")
+        with self._changed:
+            while not self.heartbeat and (left := deadline - time.monotonic()) > 0:
+                self._changed.wait(min(left, 0.2))
+                if self._process is not None and self._process.poll() is not None:
+                    raise RigError(f"pmsm-drive for node {self.node_id} exited with status "
+                                   f"{self._process.returncode}")
         if not self.heartbeat:
             raise RigError(f"no Heartbeat from node {self.node_id} within {timeout_s} s")
 
     def close(self) -> None:
-        """Stop the drive (thread or process) and close the handle's bus connection."""
+        """Stop the drive (thread or process)."""
         if self._axis is not None:
             self._axis.stop()
         if self._process is not None and self._process.poll() is None:
@@ -248,11 +249,13 @@ class DriveHandle:
             except subprocess.TimeoutExpired:
                 self._process.kill()
                 self._process.wait(timeout=5.0)
-        self._bus.shutdown()
 
 
 class DriveRig:
-    """Everything one test starts: the shared bus settings, the drives, the tap and the bench connections.
+    """Everything one test starts: the shared bus settings, the drives and the rig's own bus connection.
+
+    The rig's connection sends the bench frames of every handle and receives every frame on the bus in a
+    python-can ``Notifier`` thread: into the frame tail and to each handle's :meth:`DriveHandle.on_frame`.
 
     Parameters
     ----------
@@ -277,12 +280,24 @@ class DriveRig:
                 raise RigError(f"--pmsm-interface {interface} needs --pmsm-channel")
             self.in_process = False
             self.bus_kwargs = {"interface": interface, "channel": channel, **dict(bus_options or {})}
+        self._echoes = self.bus_kwargs["interface"] == "udp_multicast"
+        """The interface hands a connection its own frames back (the tail hears the rig's frames then)."""
         self.reply_timeout_s = reply_timeout_s
         self.startup_timeout_s = startup_timeout_s
         self.handles: list[DriveHandle] = []
         self._tap = self.open_bus()
         self.tail = FrameTail(tail_size, channel=str(channel))
-        self._notifier = can.Notifier(self._tap, [self.tail], timeout=0.1)
+        self._notifier: can.Notifier | None = can.Notifier(self._tap, [self.tail, self._dispatch], timeout=0.1)
+
+    def _dispatch(self, msg: can.Message) -> None:
+        for handle in tuple(self.handles):
+            handle.on_frame(msg)
+
+    def send(self, msg: can.Message) -> None:
+        """Send a frame on the rig's connection (and into the tail: a connection does not hear itself)."""
+        self._tap.send(msg, timeout=0.5)
+        if not self._echoes:
+            self.tail.add(msg)
 
     def open_bus(self) -> can.BusABC:
         """A new connection to the rig's bus."""
