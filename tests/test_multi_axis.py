@@ -6,10 +6,15 @@ different profiles at once and that a host falling silent for one node trips tha
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
 import threading
 
 import can
 import pytest
+from conftest import PMSM_HOST, VENV_BIN
 
 from examples.customer_app.spindle import Spindle
 from firmware_sim.can_node import Codec, Decoded
@@ -146,3 +151,48 @@ def test_pmsm_drive_usage_errors(argv, message, capsys):
         node_main(["--interface", "virtual", "--channel", "usage", "--pacing", "lockstep", *argv])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+MULTI_AXIS_SCRIPT = r"""
+set -u
+ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo || exit 96
+if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+timeout -s TERM 240 "$BIN/pmsm-drive" --interface udp_multicast --channel "$GROUP" --node-id 1,2,3 \
+    --pacing lockstep 2> "$WORK/drive.err" &
+D=$!
+trap 'kill -TERM $D 2>/dev/null' EXIT
+for _ in $(seq 1 1200); do [ "$(grep -c 'pmsm-drive: node' "$WORK/drive.err")" = 3 ] && break; sleep 0.05; done
+[ "$(grep -c 'pmsm-drive: node' "$WORK/drive.err")" = 3 ] || { cat "$WORK/drive.err" >&2; exit 98; }
+run() {  # $1 node, $2 scenario
+    timeout -s INT 240 "$BIN/pmsm-host" run "$2" --controller ptasmsc-v2 --interface udp_multicast \
+        --channel "$GROUP" --node-id "$1" --json --out "$WORK/n$1" > "$WORK/n$1.out" 2> "$WORK/n$1.err"
+    echo $? > "$WORK/n$1.rc"
+}
+run 2 case2_step &
+H=$!
+run 3 case4_load_step
+wait $H
+kill -TERM $D; wait $D; echo $? > "$WORK/drive.rc"
+trap - EXIT
+"""
+
+
+@pytest.mark.netns
+def test_two_hosts_play_two_scenarios_against_two_axes_of_one_process(tmp_path):
+    """``pmsm-drive --node-id 1,2,3`` as a process (udp_multicast in a private netns); ``pmsm-host run
+    --node-id 2`` and ``--node-id 3`` at the same time give the metrics of the embedded single-drive runs."""
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        pytest.skip("unshare or ip is not installed")
+    unshare = ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
+    if subprocess.run([*unshare, "true"], capture_output=True).returncode != 0:
+        pytest.skip(f"{' '.join(unshare)} is not permitted here")
+    env = {**os.environ, "BIN": str(VENV_BIN), "GROUP": "239.74.163.11", "WORK": str(tmp_path)}
+    subprocess.run([*unshare, "bash", "-c", MULTI_AXIS_SCRIPT], env=env, timeout=400, check=True)
+    for node, scenario in ((2, "case2_step"), (3, "case4_load_step")):
+        assert (tmp_path / f"n{node}.rc").read_text().strip() == "0", (tmp_path / f"n{node}.err").read_text()
+        got = json.loads((tmp_path / f"n{node}.out").read_text().strip().splitlines()[-1])
+        embedded = subprocess.run([str(PMSM_HOST), "run", scenario, "--controller", "ptasmsc-v2", "--json", "--out",
+                                   str(tmp_path / f"emb{node}")], capture_output=True, text=True, timeout=300)
+        assert embedded.returncode == 0, embedded.stderr
+        assert got["metrics"] == json.loads(embedded.stdout.strip().splitlines()[-1])["metrics"], node
+    assert (tmp_path / "drive.rc").read_text().strip() == "0"
