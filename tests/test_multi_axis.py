@@ -196,3 +196,9 @@ def test_two_hosts_play_two_scenarios_against_two_axes_of_one_process(tmp_path):
         assert embedded.returncode == 0, embedded.stderr
         assert got["metrics"] == json.loads(embedded.stdout.strip().splitlines()[-1])["metrics"], node
     assert (tmp_path / "drive.rc").read_text().strip() == "0"
+
+
+def test_slcan_pty_serves_one_axis(capsys):
+    with pytest.raises(SystemExit) as exc:
+        node_main(["--interface", "slcan-pty", "--node-id", "1,2"])
+    assert exc.value.code == 2 and "serves one axis" in capsys.readouterr().err
