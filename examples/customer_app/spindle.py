@@ -39,6 +39,7 @@ class Spindle:
     _cycle: int = field(default=0, init=False)
     _since_heartbeat_s: float = field(default=0.0, init=False)
     _controlword: int = field(default=int(Controlword.SHUTDOWN), init=False)
+    _sent_controlword: int | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         self._codec = Codec(self.node_id)
@@ -69,9 +70,9 @@ class Spindle:
                                  State.OPERATION_ENABLED: Controlword.ENABLE_OPERATION}.get(
                                      self.state, self._controlword)
         self._send("SpeedSetpoint", SpeedRef=self.speed_rad_s if self.alarm is None else 0.0, AccelFeedForward=0.0)
-        if self._cycle % COMMAND_EVERY == 0 or self._controlword != getattr(self, "_sent_cw", None):
-            self._send("Command", Controlword=self._controlword)
-            self._sent_cw = self._controlword
+        if self._cycle % COMMAND_EVERY == 0 or self._controlword != self._sent_controlword:
+            self._send("Command", Controlword=self._controlword)  # on its 50 ms cycle, and at once on a change
+            self._sent_controlword = self._controlword
         self._cycle += 1
 
     def _send(self, name: str, **signals: float | int) -> None:

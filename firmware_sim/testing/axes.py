@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import can
 
@@ -164,8 +164,3 @@ def start_axes(cfgs: Iterable[AxisCfg], open_bus: Callable[[], can.BusABC]) -> l
             axis.stop()
         raise
     return axes
-
-
-def with_node_id(cfg: AxisCfg, node_id: int) -> AxisCfg:
-    """``cfg`` for another node id."""
-    return replace(cfg, node_id=node_id)
