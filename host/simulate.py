@@ -30,6 +30,8 @@ class SimResult:
     cfg: DriveCfg
     series: Mapping[str, np.ndarray]
     metrics: Mapping[str, float | None]
+    fault: int = 0
+    """The drive's latched fault code at the end (firmware_sim.mcu.layout.FAULT_*), 0 if none."""
 
 
 def drive_cfg_for(sc: Scenario, overrides: Mapping[str, object] | None = None) -> DriveCfg:
@@ -80,4 +82,4 @@ def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | No
             logs.append(drive.run(b - a, ref[a:b], rate[a:b], load[a:b], log=True))
     log = np.concatenate(logs) if logs else np.zeros((0, len(LOG_COLUMNS)))
     series = {key: np.ascontiguousarray(log[:, LOG_COLUMNS.index(key)]) for key in SERIES_KEYS}
-    return SimResult(sc, controller, cfg, series, evaluate(sc, series))
+    return SimResult(sc, controller, cfg, series, evaluate(sc, series), drive.fault)

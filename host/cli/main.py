@@ -9,7 +9,7 @@ import sys
 from firmware_sim.errors import DriveError
 from host.errors import HostError
 
-SUBCOMMANDS = ("simulate", "run", "analyze", "repro")
+SUBCOMMANDS = ("simulate", "run", "analyze", "repro", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

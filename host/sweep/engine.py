@@ -1,0 +1,86 @@
+"""Where a sweep's runs execute: this process, local worker processes, or a Dask distributed cluster.
+
+Rows are cut into batches of consecutive run indices; a batch is one task (:func:`host.sweep.run.run_rows`).
+Every run is seeded by its own index (host.sweep.space), so the rows do not depend on the number of
+workers, the batch size or the engine. Results stream back as batches finish and are handed to
+``on_batch`` (the writer and the progress bar), so memory is bounded by the batches in flight, not by N.
+
+Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'``).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from host.errors import HostError
+from host.sweep.run import SweepSpec, run_rows
+
+Rows = list[dict[str, Any]]
+OnBatch = Callable[[Rows], None]
+
+
+def batches(n_rows: int, batch_size: int) -> Iterator[range]:
+    """Consecutive row ranges of at most batch_size rows."""
+    if batch_size < 1:
+        raise HostError(f"--batch-size must be >= 1, got {batch_size}")
+    for start in range(0, n_rows, batch_size):
+        yield range(start, min(n_rows, start + batch_size))
+
+
+def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = 8) -> None:
+    """Run every row here (jobs = 1) or in ``jobs`` worker processes (spawned: no fork of numba threads).
+
+    At most 2 × jobs batches are in flight, so memory does not grow with the number of runs.
+    """
+    if jobs < 1:
+        raise HostError(f"--jobs must be >= 1, got {jobs}")
+    todo = batches(spec.n_rows, batch_size)
+    if jobs == 1:
+        for b in todo:
+            on_batch(run_rows(spec, b))
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        pending: set[Future] = set()
+        for b in todo:
+            pending.add(pool.submit(run_rows, spec, b))
+            if len(pending) >= 2 * jobs:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    on_batch(f.result())
+        for f in pending:
+            on_batch(f.result())
+
+
+def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = 8) -> None:
+    """Send the batches to the Dask scheduler at ``scheduler`` (e.g. tcp://host:8786) and collect them.
+
+    At most 4 × (the cluster's worker threads) batches are submitted ahead of the results.
+    """
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise HostError("--scheduler needs Dask: pip install 'pmsm-drive-emu[sweep]' (dask[distributed])") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except OSError as exc:
+        raise HostError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+    try:
+        threads = max(1, sum(client.nthreads().values()))
+        todo = batches(spec.n_rows, batch_size)
+        futures = as_completed()
+        for b in todo:
+            futures.add(client.submit(run_rows, spec, list(b), pure=False))
+            if futures.count() >= 4 * threads:
+                break
+        for f in futures:
+            on_batch(f.result())
+            f.release()
+            nxt = next(todo, None)
+            if nxt is not None:
+                futures.add(client.submit(run_rows, spec, list(nxt), pure=False))
+    finally:
+        client.close()
