@@ -84,7 +84,7 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                 elif text == "":
                     row[key] = None
                 elif key in INT_COLUMNS:
-                    row[key] = int(float(text))
+                    row[key] = int(text) if text.lstrip('-').isdigit() else int(float(text))
                 else:
                     row[key] = float(text)
             out.append(row)

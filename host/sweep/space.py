@@ -206,7 +206,8 @@ class Space:
         return self.n_points * self.runs
 
     def inputs(self, k: int) -> dict[str, float]:
-        """Inputs of run k (0 <= k < n_runs), plus ``noise_seed`` (drawn unless a key sets it).
+        """Inputs of run k (0 <= k < n_runs), plus ``noise_seed`` (drawn unless a key sets it); whole-number
+        keys are ints.
 
         Raises HostError if a draw falls outside the key's allowed range (the caller records it).
         """
@@ -218,11 +219,11 @@ class Space:
         if self.grid:
             combo = next(itertools.islice(itertools.product(*(vals for _, vals in self.grid)), point, None))
             values.update(zip((key for key, _ in self.grid), combo, strict=True))
-        noise_seed = int(rng.integers(2**63))
+        noise_seed = int(rng.integers(2**32))
         for key, dist in self.vary:
             values[key] = dist.draw(rng)
-        values.setdefault("noise_seed", float(noise_seed))
-        return values
+        values.setdefault("noise_seed", noise_seed)
+        return {k: int(v) if KEYS[k].integer else v for k, v in values.items()}
 
 
 def validate_inputs(values: Mapping[str, float]) -> str | None:

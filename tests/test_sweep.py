@@ -1,0 +1,183 @@
+"""pmsm-host sweep: input parsing and errors, rows per run, faults recorded, reproducibility, Case 6(4)."""
+
+from __future__ import annotations
+
+import json
+import math
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from host.analysis.metrics import METRIC_KEYS
+from host.cli.main import main
+from host.errors import HostError
+from host.scenario import load_scenario
+from host.simulate import simulate
+from host.sweep import run_sweep
+from host.sweep.results import read_rows
+from host.sweep.space import KEYS, Space, parse_grid, parse_vary
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SHORT = """
+name = "short_step"
+description = "100 rad/s step, 2 N·m load step at 40 ms (sweep tests)"
+duration_s = 0.06
+[[speed]]
+t_s = 0.0
+target_rad_s = 100.0
+[[load.steps]]
+t_s = 0.04
+torque_nm = 2.0
+[[windows]]
+name = "startup"
+event = "speed_step"
+event_t_s = 0.0
+t_start_s = 0.0
+t_end_s = 0.04
+metrics = ["overshoot_pct", "rise_time_s", "iq_peak_a"]
+[[windows]]
+name = "load"
+event = "load_step"
+event_t_s = 0.04
+t_start_s = 0.04
+t_end_s = 0.06
+metrics = ["speed_drop_rad_s", "iae"]
+"""
+
+
+@pytest.fixture
+def short(tmp_path: Path) -> Path:
+    path = tmp_path / "short_step.toml"
+    path.write_text(textwrap.dedent(SHORT), encoding="utf-8")
+    return path
+
+
+def _usage_error(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
+    with pytest.raises(SystemExit) as info:
+        main(["sweep", *argv])
+    assert info.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("option", "needles"), [
+    ("--vary=Q=uniform:0:1", ["'Q'", "R_s", "speed_loop_divider"]),
+    ("--vary=J=gauss:1:0.1", ["'gauss'", "J", "uniform:a:b", "lognormal", "choice:v1,v2"]),
+    ("--vary=J=uniform:1", ["J", "uniform:a:b"]),
+    ("--vary=J=uniform:2:1", ["J", "a <= b"]),
+    ("--vary=J=uniform:0:1", ["J", "> 0"]),
+    ("--vary=J=normal:1:-1", ["J", "sigma"]),
+    ("--vary=J=normal:1:x", ["J", "'x' is not a number"]),
+    ("--vary=J", ["KEY=VALUE"]),
+    ("--vary=adc_bits=uniform:8:12", ["adc_bits", "choice"]),
+    ("--grid=J=1,,2", ["J", "v1,v2"]),
+    ("--grid=J=1,nan", ["J", "finite"]),
+    ("--grid=encoder_counts=100.5", ["encoder_counts", "whole number"]),
+    ("--grid=speed_loop_divider=0", ["speed_loop_divider", ">= 1"]),
+    ("--grid=foo=1,2", ["'foo'", "allowed keys", "current_limit_a"]),
+    ("--runs=0", ["--runs"]),
+    ("--spec=foo<=1", ["--spec", "overshoot_pct"]),
+])
+def test_bad_input_is_a_usage_error_naming_the_key(capsys, short, option, needles):
+    err = _usage_error(capsys, str(short), option, "--no-progress", "--no-figures", "--out", "/nonexistent/x")
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert "Traceback" not in err
+
+
+def test_key_given_twice_is_an_error():
+    with pytest.raises(HostError, match="J is given more than once"):
+        Space.from_options(["J=uniform:0.5:1.5"], ["J=1,2"], 1, 0)
+
+
+def test_key_the_scenario_cannot_vary(capsys, short):
+    # short_step has load steps but no sinusoidal load: the key is refused before any run
+    assert main(["sweep", str(short), "--grid", "sine_amplitude_nm=1", "--no-progress", "--out", "/tmp/x"]) == 1
+    assert "sine_amplitude_nm" in capsys.readouterr().err
+
+
+def test_parsers_and_draws_are_per_run():
+    assert parse_vary("J=uniform:0.5:1.5")[1].params == (0.5, 1.5)
+    assert parse_grid("encoder_counts=0,1024") == ("encoder_counts", (0, 1024))
+    space = Space.from_options(["J=uniform:0.5:1.5", "adc_bits=choice:10,12"], ["R_s=0.5,2"], 3, 7)
+    assert space.n_runs == 6
+    rows = [space.inputs(k) for k in range(6)]
+    assert [r["R_s"] for r in rows] == [0.5, 0.5, 0.5, 2.0, 2.0, 2.0]
+    assert all(0.5 <= r["J"] <= 1.5 and r["adc_bits"] in (10, 12) for r in rows)
+    assert len({r["J"] for r in rows}) == 6 and len({r["noise_seed"] for r in rows}) == 6
+    assert space.inputs(4) == rows[4]  # a run's draws depend on (seed, k) only
+    assert Space.from_options(["J=uniform:0.5:1.5"], [], 3, 8).inputs(0)["J"] != rows[0]["J"]
+    assert set(KEYS) >= {"R_s", "L", "psi_f", "J", "B", "load_scale", "speed_noise_std", "encoder_counts",
+                         "adc_bits", "current_limit_a", "speed_loop_divider"}
+
+
+def test_sweep_rows_faults_and_invalid_draws_are_recorded(short, tmp_path):
+    # current limit 80 A drives i_q past the 60 A over-current trip: that run faults, the sweep goes on;
+    # J ~ normal(1, 2) draws some J <= 0: those runs are recorded as invalid with the reason
+    space = Space.from_options(["J=normal:1:2"], ["current_limit_a=35,80"], 4, 3)
+    res = run_sweep(short, ["ptsmc", "pi"], space, tmp_path / "sw", progress=False, figures=False)
+    rows = read_rows(tmp_path / "sw" / "rows.csv")
+    assert len(rows) == 16 == len(res.rows)
+    assert [r["run"] for r in rows] == list(range(16))
+    statuses = {r["status"] for r in rows}
+    faults = [r for r in rows if r["status"] == "fault"]
+    assert faults and all(r["fault"] == "OverCurrent" and r["current_limit_a"] == 80 for r in faults)
+    invalid = [r for r in rows if r["status"] == "invalid"]
+    assert invalid and all(r["J"] <= 0 and "J must be > 0" in r["error"] for r in invalid)
+    assert "ok" in statuses
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert all(r["overshoot_pct"] is not None and r["iae"] is not None for r in ok)
+    assert all(r["phase_lag_deg"] is None for r in rows)  # the scenario does not ask for it
+    summary = json.loads((tmp_path / "sw" / "summary.json").read_text())
+    for c in ("ptsmc", "pi"):
+        entry = summary["controllers"][c]
+        assert entry["runs"] == 8
+        assert entry["status"]["fault"] + entry["status"]["invalid"] + entry["status"]["ok"] == 8
+        assert math.isclose(entry["failure_rate"], 1 - entry["pass_rate"])
+        iae = entry["metrics"]["iae"]
+        assert iae["p5"] <= iae["p50"] <= iae["p95"] <= iae["worst"]["value"]
+        assert set(iae["worst"]["inputs"]) == {"current_limit_a", "J"}
+    report = (tmp_path / "sw" / "report.md").read_text()
+    assert "which controller meets the spec" in report.lower() and "| ptsmc |" in report
+
+
+def test_rows_reproduced_by_simulate_from_sweep(short, tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["sweep", str(short), "--controller", "ptasmsc-v2", "--controller", "pi-paper", "--runs", "2",
+                 "--seed", "5", "--vary", "J=uniform:0.5:1.5", "--vary", "R_s=lognormal:0:0.3",
+                 "--vary", "speed_noise_std=uniform:0:1", "--grid", "encoder_counts=0,4096",
+                 "--out", str(out), "--no-progress"]) == 0
+    rows = read_rows(out / "rows.csv")
+    assert len(rows) == 8 and (out / "figures" / "pass_fail_map.png").exists()
+    assert (out / "figures" / "ecdf_iae.png").exists() and (out / "figures" / "iae_vs_J.png").exists()
+    capsys.readouterr()
+    for k in (3, 6):
+        assert main(["simulate", str(short), "--from-sweep", str(out), "--run", str(k), "--json",
+                     "--out", str(tmp_path / f"r{k}")]) == 0
+        payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert payload["controller"] == rows[k]["controller"]
+        for key in METRIC_KEYS:
+            assert payload["metrics"][key] == rows[k][key], key  # bit for bit
+        assert (tmp_path / f"r{k}" / "timeseries.csv").exists()
+
+
+def test_from_sweep_usage_errors(short, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", str(short), "--run", "1"])
+    assert info.value.code == 2 and "--from-sweep DIR and --run K" in capsys.readouterr().err
+    assert main(["simulate", str(short), "--from-sweep", str(tmp_path), "--run", "0"]) == 1
+    assert "not a sweep output folder" in capsys.readouterr().err
+
+
+def test_case6d_point_of_the_sweep_is_the_case6d_scenario(tmp_path):
+    path = ROOT / "scenarios" / "case6d_noise_shift.toml"
+    sc = load_scenario(path)
+    space = Space.from_options([], ["R_s=1,2", "J=1", f"noise_seed={sc.noise.seed}"], 1, 0)
+    res = run_sweep(path, ["ptasmsc-v2"], space, tmp_path / "sw", progress=False, figures=False)
+    nominal = next(r for r in res.rows if r["R_s"] == 1.0)
+    shifted = next(r for r in res.rows if r["R_s"] == 2.0)
+    ref = simulate(sc, "ptasmsc-v2").metrics
+    for key in METRIC_KEYS:
+        assert nominal[key] == ref[key], key
+    assert shifted["tracking_std_rad_s"] != ref["tracking_std_rad_s"]
