@@ -181,3 +181,32 @@ def test_case6d_point_of_the_sweep_is_the_case6d_scenario(tmp_path):
     for key in METRIC_KEYS:
         assert nominal[key] == ref[key], key
     assert shifted["tracking_std_rad_s"] != ref["tracking_std_rad_s"]
+
+
+def test_batch_of_one_is_simulate_bit_for_bit():
+    from host.sweep.batch import simulate_batch
+    from host.sweep.run import apply_inputs
+
+    sc0 = load_scenario(ROOT / "scenarios" / "case6d_noise_shift.toml")
+    sc, overrides = apply_inputs(sc0, {"J": 0.7, "R_s": 1.3, "encoder_counts": 4096, "noise_seed": 9,
+                                       "current_noise_std": 0.05})
+    for controller in ("ptasmsc-v2", "pi-dob"):
+        ref = simulate(sc, controller, overrides)
+        (one,) = simulate_batch([(sc, controller, overrides)])
+        assert one.fault == ref.fault and not one.diverged
+        assert dict(one.metrics) == dict(ref.metrics)
+    # and inside a batch of several different drives, each is still its own simulate()
+    others = [apply_inputs(sc0, {"J": j, "noise_seed": 3}) for j in (0.5, 1.5)]
+    batch = simulate_batch([(s, "ptsmc", o) for s, o in [others[0], (sc, overrides), others[1]]])
+    assert dict(batch[1].metrics) == dict(simulate(sc, "ptsmc", overrides).metrics)
+    assert dict(batch[2].metrics) == dict(simulate(others[1][0], "ptsmc", others[1][1]).metrics)
+
+
+def test_rows_do_not_depend_on_threads_or_batch_size(short, tmp_path):
+    space = Space.from_options(["J=uniform:0.5:1.5", "speed_noise_std=uniform:0:2"], ["R_s=0.5,2"], 3, 11)
+    a = run_sweep(short, ["ptsmc", "pi-dob"], space, tmp_path / "a", jobs=1, batch_size=1, progress=False,
+                  figures=False)
+    b = run_sweep(short, ["ptsmc", "pi-dob"], space, tmp_path / "b", jobs=2, batch_size=5, progress=False,
+                  figures=False)
+    assert a.rows == b.rows
+    assert (tmp_path / "a" / "rows.csv").read_bytes() == (tmp_path / "b" / "rows.csv").read_bytes()

@@ -41,7 +41,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    "value the paper claims for the scenario's metrics)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/sweep/<scenario>)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help=f"local worker processes (default 1: this process; {os.cpu_count()} cores here)")
+                   help=f"threads the batch kernel runs a batch's drives on (default 1; {os.cpu_count()} cores here)")
     p.add_argument("--batch-size", type=int, default=8, metavar="N", help="runs per task (default 8)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler (e.g. tcp://127.0.0.1:8786); needs the [sweep] extra")

@@ -1,4 +1,4 @@
-"""Where a sweep's runs execute: this process, local worker processes, or a Dask distributed cluster.
+"""Where a sweep's runs execute: this process (on numba threads), or a Dask distributed cluster.
 
 Rows are cut into batches of consecutive run indices; a batch is one task (:func:`host.sweep.run.run_rows`).
 Every run is seeded by its own index (host.sweep.space), so the rows do not depend on the number of
@@ -10,9 +10,7 @@ Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
 from host.errors import HostError
@@ -31,28 +29,22 @@ def batches(n_rows: int, batch_size: int) -> Iterator[range]:
 
 
 def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = 8) -> None:
-    """Run every row here (jobs = 1) or in ``jobs`` worker processes (spawned: no fork of numba threads).
+    """Run every row in this process, batch after batch; each batch's drives run in parallel on ``jobs``
+    numba threads (the batch kernel's prange). Memory: one batch's tick logs at a time."""
+    import numba
 
-    At most 2 × jobs batches are in flight, so memory does not grow with the number of runs.
-    """
     if jobs < 1:
         raise HostError(f"--jobs must be >= 1, got {jobs}")
-    todo = batches(spec.n_rows, batch_size)
-    if jobs == 1:
-        for b in todo:
+    if jobs > numba.config.NUMBA_NUM_THREADS:
+        raise HostError(f"--jobs {jobs}: at most {numba.config.NUMBA_NUM_THREADS} threads here "
+                        "(NUMBA_NUM_THREADS)")
+    previous = numba.get_num_threads()
+    numba.set_num_threads(jobs)
+    try:
+        for b in batches(spec.n_rows, batch_size):
             on_batch(run_rows(spec, b))
-        return
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        pending: set[Future] = set()
-        for b in todo:
-            pending.add(pool.submit(run_rows, spec, b))
-            if len(pending) >= 2 * jobs:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    on_batch(f.result())
-        for f in pending:
-            on_batch(f.result())
+    finally:
+        numba.set_num_threads(previous)
 
 
 def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = 8) -> None:

@@ -15,7 +15,6 @@ from functools import lru_cache
 from typing import Any
 
 from firmware_sim.core.faults import FAULT_NAMES
-from firmware_sim.errors import DriveError, SimulationDivergedError
 from host.analysis.metrics import METRIC_KEYS
 from host.errors import HostError
 from host.scenario import Noise, ParamShift, Scenario, load_scenario
@@ -105,37 +104,48 @@ def run_inputs(spec: SweepSpec, k: int) -> tuple[str, int, dict[str, float], Sce
     return controller, plant, values, sc, overrides
 
 
-def run_row(spec: SweepSpec, k: int) -> dict[str, Any]:
-    """Simulate row k of the sweep; never raises for a run that faults, diverges or has bad inputs."""
-    from host.simulate import simulate
+def _row(k: int, controller: str, plant: int, values: Mapping[str, float]) -> dict[str, Any]:
+    return {"run": k, "controller": controller, "plant": plant, **values}
 
-    controller, plant, values, sc, overrides = run_inputs(spec, k)
-    row: dict[str, Any] = {"run": k, "controller": controller, "plant": plant, **values}
-    metrics: Mapping[str, float | None] = dict.fromkeys(METRIC_KEYS)
-    status, fault, error = "ok", "", ""
-    reason = validate_inputs({key: values[key] for key in spec.space.keys})
-    if reason is not None:
-        status, error = "invalid", reason
-    else:
-        try:
-            result = simulate(sc, controller, overrides)
-        except SimulationDivergedError as exc:
-            status, fault, error = "diverged", "PlantDiverged", str(exc)
-        except (DriveError, HostError) as exc:
-            status, error = "invalid", str(exc)
-        else:
-            metrics = result.metrics
-            if result.fault:
-                status = "fault"
-                fault = FAULT_NAMES[result.fault] if result.fault < len(FAULT_NAMES) else str(result.fault)
-    row.update({key: metrics[key] for key in METRIC_KEYS})
+
+def _finish(row: dict[str, Any], metrics: Mapping[str, float | None] | None, status: str, fault: str = "",
+            error: str = "") -> dict[str, Any]:
+    metrics = metrics or {}
+    row.update({key: metrics.get(key) for key in METRIC_KEYS})
     row.update({"status": status, "fault": fault, "error": error})
     return row
 
 
+def _fault_name(code: int) -> str:
+    return FAULT_NAMES[code] if code < len(FAULT_NAMES) else str(code)
+
+
 def run_rows(spec: SweepSpec, rows: Sequence[int]) -> list[dict[str, Any]]:
-    """Rows ``rows`` of the sweep, in order (what one batch on a worker does)."""
-    return [run_row(spec, k) for k in rows]
+    """Rows ``rows`` of the sweep, in order (one batch: every valid run in one compiled batch call per
+    scenario segment, host.sweep.batch). Never raises for a run that faults, diverges or has bad inputs."""
+    from host.sweep.batch import simulate_batch
+
+    out: list[dict[str, Any]] = []
+    todo: list[tuple[dict[str, Any], tuple[Scenario, str, dict[str, object]]]] = []
+    for k in rows:
+        controller, plant, values, sc, overrides = run_inputs(spec, k)
+        row = _row(k, controller, plant, values)
+        out.append(row)
+        reason = validate_inputs({key: values[key] for key in spec.space.keys})
+        if reason is not None:
+            _finish(row, None, "invalid", error=reason)
+        else:
+            todo.append((row, (sc, controller, overrides)))
+    for (row, _), res in zip(todo, simulate_batch([item for _, item in todo]), strict=True):
+        if res.diverged:
+            _finish(row, None, "diverged", "PlantDiverged", res.error)
+        elif res.metrics is None:
+            _finish(row, None, "invalid", error=res.error)
+        elif res.fault:
+            _finish(row, res.metrics, "fault", _fault_name(res.fault))
+        else:
+            _finish(row, res.metrics, "ok")
+    return out
 
 
 def is_number(value: object) -> bool:
