@@ -210,3 +210,50 @@ def test_rows_do_not_depend_on_threads_or_batch_size(short, tmp_path):
                   figures=False)
     assert a.rows == b.rows
     assert (tmp_path / "a" / "rows.csv").read_bytes() == (tmp_path / "b" / "rows.csv").read_bytes()
+
+
+def test_a_diverging_run_is_recorded_and_the_sweep_goes_on(short, tmp_path, monkeypatch):
+    # the plant's own divergence check (tick.py: ticks done < n) is tested with the drive; here the
+    # batch reports run 1's drive as diverged, and the sweep records it and finishes every other run
+    import host.sweep.batch as batch
+
+    real = batch.run_drives
+    calls = []
+
+    def diverging(records, inputs, log=True):
+        logs, done = real(records, inputs, log)
+        calls.append(len(done))
+        if len(calls) == 1 and len(done) > 1:
+            done[1] = 3
+        return logs, done
+
+    monkeypatch.setattr(batch, "run_drives", diverging)
+    space = Space.from_options(["J=uniform:0.5:1.5"], [], 4, 1)
+    res = run_sweep(short, ["ptsmc"], space, tmp_path / "sw", batch_size=4, progress=False, figures=False)
+    assert [r["status"] for r in res.rows] == ["ok", "diverged", "ok", "ok"]
+    assert res.rows[1]["fault"] == "PlantDiverged" and res.rows[1]["iae"] is None
+    assert res.summary["ptsmc"]["status"]["diverged"] == 1 and res.summary["ptsmc"]["pass_rate"] <= 0.75
+
+
+def test_dask_local_cluster_gives_the_in_process_rows(short, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    space = Space.from_options(["J=uniform:0.5:1.5", "R_s=uniform:0.5:2"], [], 5, 2)
+    local = run_sweep(short, ["ptsmc", "ptasmsc-v2"], space, tmp_path / "local", batch_size=4, progress=False,
+                      figures=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=50) as cluster:
+        remote = run_sweep(short, ["ptsmc", "ptasmsc-v2"], space, tmp_path / "dask", batch_size=3,
+                           scheduler=cluster.scheduler_address, progress=False, figures=False)
+    assert remote.rows == local.rows
+    assert (tmp_path / "local" / "rows.csv").read_bytes() == (tmp_path / "dask" / "rows.csv").read_bytes()
+
+
+def test_sweep_without_scheduler_does_not_import_dask(short, tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys; from host.cli.main import main; "
+            f"rc = main(['sweep', {str(short)!r}, '--controller', 'pi', '--runs', '2', '--no-progress', "
+            f"'--no-figures', '--out', {str(tmp_path / 'sw')!r}]); "
+            "assert rc == 0; assert 'dask' not in sys.modules and 'distributed' not in sys.modules, 'dask imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
