@@ -89,7 +89,10 @@ def _run_group(items, members, n: int, tick_hz: int, results: list[BatchRun | No
             log, done = run_drives(records, tables[:, a:b])
             alive &= done == b - a
             logs.append(log)
-    full = np.concatenate(logs, axis=1) if logs else np.zeros((len(members), 0, len(LOG_COLUMNS)))
+    if len(logs) == 1:
+        full = logs[0]
+    else:
+        full = np.concatenate(logs, axis=1) if logs else np.zeros((len(members), 0, len(LOG_COLUMNS)))
     for i, (idx, _, _) in enumerate(members):
         fault = int(records[i]["fs"]["fault"])
         if not alive[i]:
