@@ -10,7 +10,10 @@ anything (each record has its own noise generator), so threads never race and th
 drive does not depend on the batch it runs in or on the number of threads.
 
 Compiled with the project's options (firmware_sim._jit) plus ``parallel=True``; the thread count is
-numba's (``numba.set_num_threads``).
+numba's (``numba.set_num_threads``). Not cached on disk: numba refreshes a cached kernel only when its
+own file changes, so a cached batch kernel would keep running an old tick after tick.py changed (the
+stale-cache problem of _jit). Compiling it costs a few seconds once per process; the tick kernels it
+calls come from their own caches, the same code ``Drive.run`` calls.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 from firmware_sim.mcu.tick import run_ticks
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)
+@numba.njit(cache=False, error_model="numpy", fastmath=False, parallel=True)
 def run_batch(n, records, inputs, logs, done):
     """Run n ticks on every drive of ``records`` (shape (B,)); ``done[i]`` = ticks drive i ran (< n: diverged).
 

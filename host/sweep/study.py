@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="numba threads")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    command = shlex.join(["python", "-m", "host.sweep.study", *(argv if argv is not None else sys.argv[1:])])
+    given = argv if argv is not None else sys.argv[1:]
+    command = shlex.join(["python", "-m", "host.sweep.study", *(a for a in given if a != "--no-progress")])
     lines = ["# Robustness of the five base controllers around Case 2 and Case 4", "",
              f"Regenerate with `.venv/bin/{command}` (writes this folder).", "",
              f"Each case: {args.runs} plants drawn uniformly, J 0.5–1.5×, R_s 0.5–2×, psi_f 0.8–1.2× of Table 2 "
