@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from host.cli.options import add_controller_option, add_set_option
@@ -47,11 +48,13 @@ def _do_from_sweep(args: argparse.Namespace) -> int:
     if args.from_sweep is None or args.run is None:
         args._parser.error("--from-sweep DIR and --run K go together")
     spec = sweep_spec_from_dir(args.from_sweep)
-    if load_scenario(args.scenario).name != load_scenario(spec.scenario_path).name:
+    swept = json.loads((args.from_sweep / "sweep.json").read_text(encoding="utf-8")).get("scenario")
+    if load_scenario(args.scenario).name != swept:
         args._parser.error(f"{args.scenario} is not the scenario of the sweep in {args.from_sweep} "
                            f"({spec.scenario_path})")
     if args.settings:
         args._parser.error("--set cannot be combined with --from-sweep (the run's settings come from the sweep)")
+    spec = replace(spec, scenario_path=str(args.scenario.resolve()))  # the given file, same scenario
     controller, _, values, sc, overrides = run_inputs(spec, args.run)
     result = simulate(sc, controller, overrides)
     args.controller = controller

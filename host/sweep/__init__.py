@@ -53,6 +53,15 @@ def _space_json(space: Space) -> dict[str, Any]:
             "runs": space.runs, "seed": space.seed}
 
 
+def _portable(path: Path) -> str:
+    """The path relative to the working directory when it is below it (a committed sweep stays valid in
+    another checkout), else absolute."""
+    try:
+        return path.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def sweep_spec_from_dir(directory: Path) -> SweepSpec:
     """The SweepSpec of a sweep folder written by :func:`run_sweep`."""
     from host.sweep.space import Dist
@@ -80,8 +89,8 @@ def run_sweep(scenario_path: Path, controllers: Sequence[str], space: Space, out
     spec = SweepSpec(str(Path(scenario_path).resolve()), tuple(controllers), space)
     run_inputs(spec, 0)  # the scenario accepts the inputs' form before any worker starts
     out.mkdir(parents=True, exist_ok=True)
-    header = {"scenario": sc.name, "scenario_path": spec.scenario_path, "controllers": list(controllers),
-              "space": _space_json(space), "command": command}
+    header = {"scenario": sc.name, "scenario_path": _portable(Path(spec.scenario_path)),
+              "controllers": list(controllers), "space": _space_json(space), "command": command}
     (out / SPEC_FILE).write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
     writer = RowWriter(out, columns(space.keys))
     bar = None
