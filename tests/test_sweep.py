@@ -159,7 +159,7 @@ def test_rows_reproduced_by_simulate_from_sweep(short, tmp_path, capsys):
         assert payload["controller"] == rows[k]["controller"]
         for key in METRIC_KEYS:
             assert payload["metrics"][key] == rows[k][key], key  # bit for bit
-        assert (tmp_path / f"r{k}" / "timeseries.csv").exists()
+        assert (tmp_path / f"r{k}" / "timeseries.npz").exists() and (tmp_path / f"r{k}" / "speed_iq.png").exists()
 
 
 def test_from_sweep_usage_errors(short, tmp_path, capsys):
@@ -193,7 +193,7 @@ def test_batch_of_one_is_simulate_bit_for_bit():
     for controller in ("ptasmsc-v2", "pi-dob"):
         ref = simulate(sc, controller, overrides)
         (one,) = simulate_batch([(sc, controller, overrides)])
-        assert one.fault == ref.fault and not one.diverged
+        assert one.fault == 0 and not one.diverged
         assert dict(one.metrics) == dict(ref.metrics)
     # and inside a batch of several different drives, each is still its own simulate()
     others = [apply_inputs(sc0, {"J": j, "noise_seed": 3}) for j in (0.5, 1.5)]
