@@ -27,7 +27,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
         f"Keys: {keys}. Distributions: {'; '.join(DISTRIBUTIONS.values())}.",
         epilog="Example: pmsm-host sweep scenarios/case2_step.toml --controller ptsmc --controller ptasmsc-v2 "
         "--runs 200 --seed 1 --vary J=uniform:0.5:1.5 --vary R_s=uniform:0.5:2 --out out/sweep_case2")
-    p.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/README.md)")
+    p.add_argument("scenario", help="scenario TOML file, or the name of a shipped one (e.g. case2_step)")
     p.add_argument("--controller", action="append", choices=CONTROLLER_NAMES, metavar="NAME", default=None,
                    help=f"controller, repeatable (default: the five base controllers {' '.join(BASE_CONTROLLERS)})")
     p.add_argument("--runs", type=int, default=1, metavar="N",
@@ -61,10 +61,13 @@ def _do_sweep(args: argparse.Namespace) -> int:
             raise HostError(f"--batch-size must be >= 1, got {args.batch_size}")
     except HostError as exc:
         parser.error(str(exc))
+    from host.scenario_library import find_scenario
+
+    scenario = find_scenario(args.scenario)
     controllers = tuple(dict.fromkeys(args.controller or BASE_CONTROLLERS))
-    out = args.out or Path("out") / "sweep" / args.scenario.stem
+    out = args.out or Path("out") / "sweep" / scenario.stem
     command = shlex.join(["pmsm-host", *sys.argv[2:]] if sys.argv[1:2] == ["sweep"] else ["pmsm-host", "sweep"])
-    res = run_sweep(args.scenario, controllers, space, out, spec_limits=limits, jobs=args.jobs,
+    res = run_sweep(scenario, controllers, space, out, spec_limits=limits, jobs=args.jobs,
                     batch_size=args.batch_size, scheduler=args.scheduler, progress=not args.no_progress,
                     figures=not args.no_figures, command=command)
     rate = len(res.rows) / res.elapsed_s if res.elapsed_s > 0 else float("inf")

@@ -1,7 +1,9 @@
 """A sweep's results: the row table (CSV), the spec a run must meet, summary.json and report.md.
 
 Numbers are written with ``repr`` (the shortest text that reads back as the same float), so a row read
-from ``rows.csv`` compares bit for bit with a re-run (``pmsm-host simulate --from-sweep``).
+from ``rows.csv`` compares bit for bit with a re-run (``pmsm-host simulate --from-sweep``). There is no
+Parquet copy: pyarrow is not a dependency here, and a 1000-plant × 5-controller table is 1.3 MB of CSV
+that numpy, pandas and spreadsheets read as is; ~40 MB of pyarrow would not pay for that.
 """
 
 from __future__ import annotations
