@@ -17,6 +17,8 @@ import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from host.sweep import run_sweep
 from host.sweep.space import Space
 
@@ -63,6 +65,18 @@ def main(argv: list[str] | None = None) -> int:
                 s = e["metrics"].get(k)
                 cells.append("–" if s is None else f"{s['p50']:.3g} / {s['p95']:.3g} / {s['worst']['value']:.3g}")
             lines.append(f"| {c} | {100 * e['pass_rate']:.1f} % | " + " | ".join(cells) + " |")
+        lines += ["", "Where they fail (median of each input over the plants that miss the spec, against the "
+                  "median over all plants):", ""]
+        keys = [k for k, _ in space.vary]
+        for c in CONTROLLERS:
+            mine = [r for r in res.rows if r["controller"] == c]
+            failed = [r for r in mine if not res.spec.passes(r)]
+            if not failed or len(failed) == len(mine):
+                lines.append(f"- {c}: {'none fail' if not failed else 'every plant fails'}")
+                continue
+            cells = ", ".join(f"{k} {np.median([r[k] for r in failed]):.2f} (all {np.median([r[k] for r in mine]):.2f})"
+                              for k in keys)
+            lines.append(f"- {c}: {len(failed)} plants; {cells}")
         lines += ["", *(f"![{k}]({name}/figures/ecdf_{k}.png)" for k in spec), ""]
         print(f"{name}: " + ", ".join(f"{c} {100 * e['pass_rate']:.1f} %" for c, e in res.summary.items()))
     (args.out / "report.md").write_text("\n".join(lines), encoding="utf-8")
