@@ -80,8 +80,9 @@ def _do_analyze(args: argparse.Namespace) -> int:
     node_id = args.node_id if args.node_id is not None else int(meta.get("node_id", 1))
     out = args.out or args.log.parent
     duration_ticks = int(round(sc.duration_s * 1000))
-    envelope = PlotEnvelope(SERIES_KEYS, duration_ticks)
-    writer = NpzSeriesWriter(out / "analyzed_timeseries.npz", SERIES_KEYS)
+    keys = tuple(k for k in SERIES_KEYS if k != "T_L_hat")  # the observer's estimate is not sent over CAN
+    envelope = PlotEnvelope(keys, duration_ticks)
+    writer = NpzSeriesWriter(out / "analyzed_timeseries.npz", keys)
     try:
         if args.t0 is not None:
             result = analyze_log(args.log, sc, node_id, args.t0, t0_rule="given", sinks=(writer, envelope),
