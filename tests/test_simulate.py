@@ -65,7 +65,8 @@ def test_simulate_cli_writes_series_plot_and_json(tmp_path):
     assert payload["scenario"] == "case2_step" and payload["controller"] == "ptsmc"
     assert len(payload["metrics"]) == 14 and payload["metrics"]["settling_time_s"] > 0
     assert (tmp_path / "speed_iq.png").stat().st_size > 10_000
-    keys = ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L"]
+    keys = ["t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
+            "T_L_hat"]
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0]
     assert header.split(",") == keys
     with np.load(tmp_path / "timeseries.npz") as data:  # the binary series: every tick, the same columns

@@ -16,12 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
+from firmware_sim.control.observer import adaptive_log_pole, load_observer_step, pole_gains
 from firmware_sim.control.pi import pi_integrate_back_calculation, pi_output, speed_pi_step
 from firmware_sim.control.smc import smc_speed_step
 from firmware_sim.control.transforms import (
     clarke,
     inverse_clarke,
     inverse_park,
+    inverse_park_cs,
     limit_magnitude,
     park,
     wrap_angle,
@@ -35,8 +37,10 @@ from firmware_sim.mcu.layout import (
     FAULT_OVER_SPEED,
     FAULT_PLANT_DIVERGED,
 )
+from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
-from firmware_sim.plant.model import plant_advance
+from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance
+from firmware_sim.plant.model import plant_advance_cs
 
 
 @jit
@@ -54,15 +58,41 @@ def check_protections(fp, i_d, i_q, omega, v_dc):
 
 
 @jit
+def load_feedforward(fp, fs):
+    """Run the load-torque observer once; returns the torque to feed forward (N·m).
+
+    T̂_L + τ_c·dT̂_L/dt, τ_c = 1/α_c: the lead inverts the current loop's first-order lag, so the
+    produced torque follows T̂_L instead of T̂_L delayed by 1/α_c (fp.obs_lead = τ_c/T_speed).
+    """
+    T_prev = fs.T_hat
+    m1, m2 = fp.obs_m1, fp.obs_m2
+    if fp.obs_noise_floor > 0 and fs.obs_var > fp.obs_noise_floor * fp.obs_noise_floor:
+        m1, m2 = pole_gains(adaptive_log_pole(fp.obs_log_p, fs.obs_var, fp.obs_noise_floor), fp.obs_a, fp.obs_g)
+    fs.omega_hat, fs.T_hat, innovation = load_observer_step(fs.omega_hat, fs.T_hat, fs.i_q_obs, fs.omega, fs.i_q,
+                                                            fp.obs_a, fp.obs_g, m1, m2, fp.K_t_hat)
+    fs.obs_var += fp.obs_noise_gain * (innovation * innovation - fs.obs_var)
+    fs.i_q_obs = fs.i_q
+    return fs.T_hat + fp.obs_lead * (fs.T_hat - T_prev)
+
+
+@jit
 def speed_loop(fp, fs, omega_ref, omega_ref_rate):
-    """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s."""
+    """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s.
+
+    With fp.dob set, the load-torque observer runs first and its T̂_L is fed forward: T̂_L/K̂_t (A) into
+    the PI, T̂_L/Ĵ (rad/s²) into the SMC's F(ω, t).
+    """
+    F = type(fp.T_s)
     e = omega_ref - fs.omega
+    load = F(0.0)
+    if fp.dob != 0:
+        load = load_feedforward(fp, fs)
     if fp.ctrl_kind == CTRL_PI:
         fs.i_q_ref, fs.speed_int = speed_pi_step(e, fs.speed_int, fp.pi_kp, fp.pi_ki, fp.T_speed, fp.i_max,
-                                                 fp.pi_anti_windup != 0)
+                                                 fp.pi_anti_windup != 0, load / fp.K_t_hat)
         fs.s = e
     else:
-        feedforward = omega_ref_rate + fp.B_over_J * fs.omega
+        feedforward = omega_ref_rate + fp.B_over_J * fs.omega + load * fp.inv_J_hat
         fs.i_q_ref, fs.speed_int, fs.s = smc_speed_step(
             e, fs.speed_int, feedforward, fp.c1, fp.c2, fp.c4, fp.c5, fp.eps, fp.k, fp.delta, fp.nu, fp.mu,
             fp.beta1, fp.beta2, fp.b, fp.dual_gain != 0, fp.T_speed, fp.gain_to_current, fp.i_max)
@@ -113,6 +143,10 @@ def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_r
         fs.v_alpha = F(0.0)
         fs.v_beta = F(0.0)
         fs.div_count = 0
+        fs.omega_hat = omega
+        fs.T_hat = F(0.0)
+        fs.i_q_obs = F(0.0)
+        fs.obs_var = F(0.0)
         return
     fs.pwm_on = 1
     if fs.div_count == 0:
@@ -124,32 +158,50 @@ def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_r
 
 
 @jit
-def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load, noise_speed, noise_current,
-              log):
-    """Run n ticks of firmware + plant. Returns the number of ticks run (< n if the plant diverged).
+def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
+    """Run n ticks of firmware + plant on the drive record. Returns the ticks run (< n if the plant diverged).
 
-    omega_ref (rad/s), omega_ref_rate (rad/s²) and load (base load torque, N·m) are float64 arrays
-    of length n. noise_speed (rad/s) and noise_current (A, two phases) are either length n or
-    empty (no noise). ``log`` is either (n, len(LOG_COLUMNS)) float64, filled one row per tick, or
-    empty.
+    ``drive_arr`` is a one-element array of ``layout.drive_record_dtype`` (firmware, plant, noise).
+    Inputs: if ``inputs`` is empty, tick k (k = 0..n-1) uses the reference ω*_0 + (dω*/dt)·k·T_s
+    (rad/s), the feed-forward dω*/dt (rad/s²) and the base load torque ``load_nm`` (N·m); otherwise
+    ``inputs`` is an (n, 3) float64 table of those per tick (``layout.INPUT_COLUMNS``). Noise is drawn
+    inside the loop from the drive's own generator (one speed and two phase-current normals per tick,
+    when a standard deviation is set). ``log`` is either (n, len(LOG_COLUMNS)) float64, filled one row
+    per tick, or empty.
     """
-    fp = fp_arr[0]
-    fs = fs_arr[0]
-    pp = pp_arr[0]
-    ps = ps_arr[0]
+    rec = drive_arr[0]
+    fp = rec.fp
+    fs = rec.fs
+    pp = rec.pp
+    ps = rec.ps
+    ns = rec.ns
     F = type(fp.T_s)
-    noisy = noise_speed.shape[0] == n
+    tabled = inputs.shape[0] == n and n > 0
+    noisy = ns.speed_std > 0.0 or ns.current_std > 0.0
     logging = log.shape[0] == n
     two_pi = 2.0 * np.pi
+    segments = np.empty((7, 3))  # switching inverter: the period's constant-voltage intervals
+    pp.load_base = load_nm
     for j in range(n):
-        pp.load_base = load[j]
+        if tabled:
+            ref = inputs[j, 0]
+            rate = inputs[j, 1]
+            pp.load_base = inputs[j, 2]
+        else:
+            ref = omega_ref0 + (omega_ref_rate * j) * pp.T_s
+            rate = omega_ref_rate
         theta_e_true = pp.n_p * ps.theta_m
-        i_alpha, i_beta = inverse_park(ps.i_d, ps.i_q, theta_e_true)
+        cos_e = np.cos(theta_e_true)
+        sin_e = np.sin(theta_e_true)
+        i_alpha, i_beta = inverse_park_cs(ps.i_d, ps.i_q, cos_e, sin_e)
         i_a, i_b = inverse_clarke(i_alpha, i_beta)
         w = ps.omega
+        n_speed = 0.0
         if noisy:
-            i_a += noise_current[j, 0]
-            i_b += noise_current[j, 1]
+            # always three draws in this order, so the stream does not depend on which std is zero
+            n_speed = next_normal(ns)
+            i_a += ns.current_std * next_normal(ns)
+            i_b += ns.current_std * next_normal(ns)
         if fp.enc_counts > 0:
             count = encoder_count(ps.theta_m, fp.enc_counts)
             theta_m = count * (two_pi / fp.enc_counts)
@@ -163,14 +215,14 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
             theta_m = ps.theta_m
             w_meas = w
         if noisy:
-            w_meas += noise_speed[j]
+            w_meas += ns.speed_std * n_speed
         theta_e = wrap_angle(F(pp.n_p * theta_m - two_pi * np.floor(pp.n_p * theta_m / two_pi)))
         firmware_tick(fp, fs, adc_sample(F(i_a), fp.adc_lsb, fp.adc_fs), adc_sample(F(i_b), fp.adc_lsb, fp.adc_fs),
-                      theta_e, F(w_meas), F(pp.v_dc), F(omega_ref[j]), F(omega_ref_rate[j]))
+                      theta_e, F(w_meas), F(pp.v_dc), F(ref), F(rate))
         if logging:
             row = log[j]
             row[0] = ps.t
-            row[1] = omega_ref[j]
+            row[1] = ref
             row[2] = ps.omega
             row[3] = w_meas
             row[4] = ps.i_d
@@ -181,7 +233,11 @@ def run_ticks(n, fp_arr, fs_arr, pp_arr, ps_arr, omega_ref, omega_ref_rate, load
             row[9] = ps.T_e
             row[10] = ps.T_L
             row[11] = fs.s
-        plant_advance(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s)
+            row[12] = fs.T_hat
+        if pp.inverter == INVERTER_SWITCHING and ps.pwm_on != 0.0:
+            switching_advance(ps, pp, ps.v_alpha, ps.v_beta, segments)
+        else:
+            plant_advance_cs(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s, cos_e, sin_e)
         ps.v_alpha = float(fs.v_alpha)
         ps.v_beta = float(fs.v_beta)
         ps.pwm_on = float(fs.pwm_on)

@@ -15,7 +15,7 @@ from firmware_sim.errors import DriveError
 from host.cli.signals import Terminated, exit_status, handle_termination
 from host.errors import HostError, UsageError
 
-SUBCOMMANDS = ("simulate", "run", "analyze", "repro", "scenarios")
+SUBCOMMANDS = ("simulate", "run", "analyze", "repro", "scenarios", "inspect", "compare")
 
 
 def build_parser() -> argparse.ArgumentParser:

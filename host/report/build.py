@@ -12,22 +12,27 @@ from pathlib import Path
 from firmware_sim.config import CONTROLLER_NAMES
 from host.errors import HostError
 from host.report import figures as fg
+from host.report import observer as obs
 from host.report import verdicts as vd
 from host.report.bounds import case_bounds
 from host.report.claims import ROWS
 from host.report.markdown import ReportData, SensitivityVariant, write_report
-from host.report.runner import RunOutput, RunSpec, run_all
+from host.report.runner import RunOutput, RunSpec, run_report
 from host.scenario import Scenario, load_scenario, scenario_paths
 from host.simulate import drive_cfg_for
 
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("pi-paper", "pi", "ptsmc", "ptasmsc-v1", "ptasmsc-v2")
-"""Every controller, on every case (the scenario's own list says which the paper compared)."""
+DEFAULT_CONTROLLERS: tuple[str, ...] = CONTROLLER_NAMES
+"""Every controller, on every case (the scenario's own list says which the paper compared); the ``*-dob``
+ones are ours (host/report/observer.py)."""
 
 SENSITIVITY: tuple[SensitivityVariant, ...] = (
     SensitivityVariant("speed1k", "speed loop 1 kHz", (("speed_loop_divider", 10),), None),
     SensitivityVariant("table", "Table 3 gains", (("gains", "paper-table"),), ("ptasmsc-v1", "ptasmsc-v2")),
     SensitivityVariant("speed1k_table", "1 kHz + Table 3 gains", (("speed_loop_divider", 10), ("gains", "paper-table")),
                        ("ptasmsc-v1", "ptasmsc-v2")),
+    SensitivityVariant("switching", "switching inverter (SVPWM, t_d = 1 µs, V_f = 1 V)",
+                       (("inverter", "switching"), ("dead_time_s", 1e-6), ("device_drop_v", 1.0)),
+                       ("pi-paper", "ptsmc", "ptasmsc-v2", "ptasmsc-v2-dob")),
 )
 """Drive-setting variants run on every case the paper gives numbers for."""
 
@@ -71,7 +76,7 @@ def select_scenarios(directory: Path, cases: Sequence[str] | None) -> dict[str, 
 
 
 def check_controllers(controllers: Sequence[str] | None) -> list[str]:
-    """The requested controllers (default: all five); HostError names the valid ones."""
+    """The requested controllers (default: all of them); HostError names the valid ones."""
     if not controllers:
         return list(DEFAULT_CONTROLLERS)
     unknown = [c for c in controllers if c not in CONTROLLER_NAMES]
@@ -86,8 +91,8 @@ def make_specs(scenarios: dict[str, Scenario], controllers: Sequence[str]) -> li
     specs = []
     for name, sc in scenarios.items():
         for ctrl in controllers:
-            keep = name in fg.figure_cases() and ctrl in fg.FIGURE_CONTROLLERS
-            specs.append(RunSpec(name, str(sc.path), ctrl, "base", (), keep, fg.zooms_for(name)))
+            keep = (name in fg.figure_cases() and ctrl in fg.FIGURE_CONTROLLERS) or obs.keeps_series(name, ctrl)
+            specs.append(RunSpec(name, str(sc.path), ctrl, "base", (), keep, fg.zooms_for(name) + obs.zooms_for(name)))
     for name, sc in scenarios.items():
         if not any(sc.paper.values()):
             continue
@@ -95,7 +100,7 @@ def make_specs(scenarios: dict[str, Scenario], controllers: Sequence[str]) -> li
             for ctrl in controllers:
                 if var.controllers is None or ctrl in var.controllers:
                     specs.append(RunSpec(name, str(sc.path), ctrl, var.name, var.overrides))
-    return specs
+    return specs + [s for s in obs.specs(scenarios) if s.controller in controllers]
 
 
 def _jsonable(x: object) -> object:
@@ -133,9 +138,8 @@ def build_report(out_dir: Path, cases: Sequence[str] | None = None, controllers:
     ctrls = check_controllers(controllers)
     scenarios = select_scenarios(scenario_dir or default_scenario_dir(), cases)
     specs = make_specs(scenarios, ctrls)
-    outputs = run_all(specs, jobs=jobs, progress=progress)
+    outputs, figures = run_report(specs, out_dir, jobs=jobs, progress=progress)
     results = {(o.spec.case, o.spec.controller, o.spec.variant): o.metrics for o in outputs}
-    series = {(o.spec.case, o.spec.controller): o.series for o in outputs if o.series is not None}
     cfgs = {name: drive_cfg_for(sc) for name, sc in scenarios.items()}
     one_sided = {(ctrl, r.metric) for r in ROWS if r.metric for ctrl, _ in r.one_sided}
     bounds = {name: case_bounds(sc, cfgs[name], one_sided=one_sided) for name, sc in scenarios.items()}
@@ -143,11 +147,15 @@ def build_report(out_dir: Path, cases: Sequence[str] | None = None, controllers:
     load_rate = next((b.value for bs in bounds.values() for b in bs if b.key == "decel_rate"), None)
     verdicts = [*vd.table4_verdicts(), vd.reaching_verdict(load_rate), *vd.table_verdicts(scenarios, base, bounds)]
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = fg.draw_all(series, out_dir)
+    dob_series = {(o.spec.case, o.spec.controller): o.series for o in outputs
+                  if o.series is not None and obs.keeps_series(o.spec.case, o.spec.controller)}
+    observer_figure = obs.draw_figure(dob_series, out_dir)
     data = ReportData(scenarios=scenarios, cfgs=cfgs, controllers=ctrls, results=results, bounds=bounds,
-                      verdicts=verdicts, variants=SENSITIVITY, figures=figures, command=command, n_runs=len(outputs))
+                      verdicts=verdicts, variants=SENSITIVITY, figures=figures, command=command, n_runs=len(outputs),
+                      observer_figure=observer_figure)
     report = write_report(data, out_dir / "report.md")
     results_json = write_results(out_dir / "results.json", outputs, data)
+    figures = figures + ([observer_figure] if observer_figure else [])
     counts: dict[str, int] = {}
     for v in verdicts:
         counts[v.status] = counts.get(v.status, 0) + 1

@@ -23,6 +23,7 @@ from firmware_sim.plant.motor import MotorPars
 from host.report import claims as cl
 from host.report import verdicts as vd
 from host.report.bounds import Bound, ripple_from_lag
+from host.report.observer import observer_section
 from host.report.verdicts import NAMES, SHORT, Verdict, fmt
 from host.scenario import Scenario, speed_reference
 
@@ -54,6 +55,7 @@ class ReportData:
     figures: Sequence[Path]
     command: str
     n_runs: int
+    observer_figure: Path | None = None
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
@@ -210,7 +212,7 @@ def deviations(data: ReportData) -> list[str]:
         f"{cfg.v_dc_v / math.sqrt(3):.1f} V), current limit {cfg.current_limit_a:g} A, "
         f"{cfg.adc_bits}-bit current ADC (±{cfg.adc_full_scale_a:g} A), "
         f"{'ideal speed/angle sensing' if cfg.encoder_counts == 0 else f'{cfg.encoder_counts}-count encoder'}, "
-        f"{cfg.precision} firmware, float64 plant with {cfg.plant_substeps} RK4 steps per tick; trips at "
+        f"{cfg.precision} firmware, {cfg.plant_description}; trips at "
         f"{cfg.overcurrent_trip_a:g} A and {cfg.overspeed_trip_rad_s:g} rad/s.",
         f"Motor: Table 2 (R = {m.R_s:g} Ω, L = {m.L:g} H, ψ_f = {m.psi_f:g} V·s, p = {m.n_p}, J = {m.J:g} kg·m², "
         f"B = {m.B:g} N·m·s/rad, K_t = 1.5 p ψ_f = {m.K_t:.4f} N·m/A); the firmware knows it exactly except where "
@@ -356,10 +358,12 @@ def suspicious(data: ReportData) -> list[str]:
 # ------------------------------------------------------------------------------- 5. sensitivity
 
 def sensitivity_section(data: ReportData) -> list[str]:
-    lines = ["## 5. Sensitivity: speed-loop rate and gain source", "",
+    lines = ["## 5. Sensitivity: speed-loop rate, gain source and inverter model", "",
              "Key metrics (those the paper gives numbers for) with the speed loop at "
              f"{_rate(data, 1)} and at 1 kHz (`speed_loop_divider=10`, current loop unchanged), and, for PTASMSC "
-             "V1/V2, with Table 3's printed gains (`gains=\"paper-table\"`) instead of the equations.", ""]
+             "V1/V2, with Table 3's printed gains (`gains=\"paper-table\"`) instead of the equations; and with "
+             "the switching inverter (`inverter=\"switching\"`: SVPWM at the tick rate, the switch intervals "
+             "integrated exactly, dead time and device drop) instead of the average-value one.", ""]
     variants = [SensitivityVariant("base", "base", (), None), *data.variants]
     for case, sc in data.scenarios.items():
         metrics = _paper_metrics(sc)
@@ -432,6 +436,7 @@ def write_report(data: ReportData, path: Path) -> Path:
               "Options: `--out DIR` (default `docs/repro`), `--cases NAME ...`, `--controllers NAME ...`, `--jobs N` "
               "(default: all cores). Writes `report.md`, `results.json` (every run: case, controller, variant, the "
               "DriveCfg and overrides, metrics) and the PNG figures.", ""]
+    lines += observer_section(data, data.observer_figure, path.parent)
     lines += all_metrics_section(data)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
