@@ -138,6 +138,7 @@ class Drive:
         fp["obs_lead"] = 1.0 / (alpha_c * T_speed)
         fp["K_t_hat"] = est.K_t
         fp["inv_J_hat"] = 1.0 / est.J
+        fp["torque_max"] = np.finfo(self.float_type).max  # torque mode: only the current limit until set
 
     def set_controller(self, name: str, gains: str | None = None) -> PiPars | SmcPars:
         """Select a speed controller by name (and optionally a PTASMSC gain source); resets its state."""
@@ -159,6 +160,27 @@ class Drive:
         self.fw_state[0]["T_hat"] = 0.0
         self.fw_state[0]["omega_hat"] = self.fw_state[0]["omega"]
         return pars
+
+    def set_torque_mode(self, on: bool) -> None:
+        """Torque mode on: the speed controller is bypassed and i_q* = T*/K̂_t (see :meth:`set_torque_ref`).
+
+        Takes effect on the next speed-loop tick; off returns to the speed controller.
+        """
+        self.fw_state[0]["torque_mode"] = int(bool(on))
+
+    def set_torque_ref(self, torque_nm: float) -> None:
+        """The torque reference T* (N·m) of torque mode, clipped to ±torque limit, then to ±current limit."""
+        self.fw_state[0]["torque_ref"] = torque_nm
+
+    def set_torque_limit(self, torque_nm: float) -> None:
+        """|T*| limit of torque mode (N·m, > 0 or inf); the current limit still applies after it."""
+        if not torque_nm > 0:
+            raise ConfigError(f"torque limit must be > 0 N·m, got {torque_nm!r}")
+        self.fw_params[0]["torque_max"] = min(float(torque_nm), float(np.finfo(self.float_type).max))
+
+    @property
+    def torque_mode(self) -> bool:
+        return bool(self.fw_state[0]["torque_mode"])
 
     def set_plant_shift(self, shift: PlantShift) -> None:
         """Set the true plant parameters to the nominal motor times the factors in ``shift``."""

@@ -22,8 +22,13 @@ Inputs (call them at slice boundaries, i.e. between two ``run_slice`` calls):
       was not in sequence (it must not keep the watchdog alive).
     - ``core.velocity_target(value, accel, feed=True) -> limited``: the velocity setpoint and its rate,
       valid from the next slice; beyond ``speed_limit`` it is limited (statusword bit 11).
+    - ``core.select_torque_mode(on)``, ``core.torque_target(value_nm, feed=True) -> limited``,
+      ``core.set_torque_limit(limit_nm)``: torque mode (CiA 402 CST): in operation enabled the speed
+      controller is bypassed and i_q* = clip(T*, ±limit)/K̂_t, clipped to the current limit; beyond the
+      limit statusword bit 11 is set. Read-outs ``core.torque_mode``, ``core.torque_target_nm``,
+      ``core.torque_limit_nm``.
     - ``core.feed(stream) -> bool``: feed the watchdog from a named stream (``watchdog.FEEDS``:
-      ``"controlword"``, ``"velocity_target"``; the two calls above feed themselves).
+      ``"controlword"``, ``"velocity_target"``, ``"torque_target"``; the calls above feed themselves).
     - ``core.select_controller(name, gains=None)``: ``config.CONTROLLER_NAMES`` / ``GAIN_SOURCES``.
     - ``core.read_param(index) -> float``, ``core.write_param(index, value) -> float``: raise
       :class:`~.params.ParamError` whose ``abort`` is the CiA 301 SDO abort code (:class:`~.params.SdoAbort`).

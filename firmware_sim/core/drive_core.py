@@ -16,7 +16,7 @@ from firmware_sim.core.counters import Counters
 from firmware_sim.core.faults import FAULT_INTERNAL_ERROR, emergency_fields
 from firmware_sim.core.params import PARAMETERS, ParamSpec, ParamTable
 from firmware_sim.core.reference import ReferenceGenerator
-from firmware_sim.core.watchdog import FEED_CONTROLWORD, FEED_VELOCITY_TARGET, Watchdog
+from firmware_sim.core.watchdog import FEED_CONTROLWORD, FEED_TORQUE_TARGET, FEED_VELOCITY_TARGET, Watchdog
 from firmware_sim.drive import Drive
 from firmware_sim.errors import ConfigError, SimulationDivergedError
 from firmware_sim.mcu import layout
@@ -152,6 +152,12 @@ class DriveCore:
         self.halt = False
         self.last_internal_error = ""
         self._last_setpoint = (0.0, 0.0)
+        self.torque_mode = False
+        """Torque mode selected (``select_torque_mode``): in operation enabled the speed controller is bypassed."""
+        self.torque_target_nm = 0.0
+        """The last torque target T* (N·m), as given (before the torque limit)."""
+        self.torque_limit_nm = float("inf")
+        """|T*| limit (N·m) of torque mode (``set_torque_limit``); the current limit applies after it."""
         self._controlword = 0
         self._standstill_since: float | None = None
         self.slices = 0
@@ -198,13 +204,20 @@ class DriveCore:
 
     @property
     def internal_limit(self) -> bool:
-        return self.reference.limited and self.state == State.OPERATION_ENABLED
+        """Statusword bit 11: the velocity setpoint, or in torque mode the torque target, is limited."""
+        if self.state != State.OPERATION_ENABLED:
+            return False
+        if self.torque_mode:
+            return abs(self.torque_target_nm) > self.torque_limit_nm
+        return self.reference.limited
 
     @property
     def target_reached(self) -> bool:
         """Statusword bit 10 (operation enabled only): with halt, at standstill; else at the setpoint."""
         if self.state != State.OPERATION_ENABLED:
             return False
+        if self.torque_mode and not self.halt:  # the torque target is applied on the next speed-loop tick
+            return not self.internal_limit
         target = 0.0 if self.halt else self.reference.target
         speed = self.drive.firmware_value("omega")
         return self.reference.demand == target and abs(speed - target) <= self.velocity_window
@@ -263,6 +276,48 @@ class DriveCore:
         if self.internal_limit != before:
             self._emit(LimitChanged(self.internal_limit))
         return limited
+
+    def select_torque_mode(self, on: bool) -> None:
+        """Torque mode (CiA 402 cyclic synchronous torque) on or off, from the next slice on.
+
+        In operation enabled without halt the speed controller is then bypassed: i_q* = T*/K̂_t with T*
+        the torque target clipped to ±``torque_limit_nm``, then to the current limit. The velocity
+        reference follows the measured speed meanwhile, so halt, quick stop and the fault reaction ramp
+        down from the actual speed, and back in velocity mode the reference ramps (profile
+        acceleration) from the actual speed to the velocity setpoint.
+        """
+        on = bool(on)
+        if on == self.torque_mode:
+            return
+        before = self.internal_limit
+        self.torque_mode = on
+        if not on and self.state == State.OPERATION_ENABLED:
+            self.reference.catch_up(self.profile_accel)
+        if self.internal_limit != before:
+            self._emit(LimitChanged(self.internal_limit))
+
+    def torque_target(self, value_nm: float, *, feed: bool = True) -> bool:
+        """The torque target T* (N·m) of torque mode from the next slice on; returns whether it is limited.
+
+        Feeds the watchdog (stream ``"torque_target"``) unless ``feed`` is False.
+        """
+        before = self.internal_limit
+        self.torque_target_nm = float(value_nm)
+        if feed:
+            self.watchdog.feed(FEED_TORQUE_TARGET, self.time_s)
+        if self.internal_limit != before:
+            self._emit(LimitChanged(self.internal_limit))
+        return abs(self.torque_target_nm) > self.torque_limit_nm
+
+    def set_torque_limit(self, limit_nm: float) -> None:
+        """|T*| limit (N·m, > 0; inf = only the current limit) of torque mode.
+
+        :raises ConfigError: if not > 0."""
+        before = self.internal_limit
+        self.drive.set_torque_limit(limit_nm)
+        self.torque_limit_nm = float(limit_nm)
+        if self.internal_limit != before:
+            self._emit(LimitChanged(self.internal_limit))
 
     def feed(self, stream: str) -> bool:
         """Feed the watchdog from a named stream; False if that stream does not feed it."""
@@ -336,6 +391,11 @@ class DriveCore:
     def _slice_reference(self) -> tuple[float, float]:
         """(start, slope) of the coming slice, by state."""
         gen = self.reference
+        torque = self.torque_mode and self.state == State.OPERATION_ENABLED and not self.halt
+        self.drive.set_torque_mode(torque)
+        if torque:
+            self.drive.set_torque_ref(self.torque_target_nm)
+            return gen.hold(self.drive.firmware_value("omega"))
         if self.state == State.OPERATION_ENABLED:
             if self.halt:
                 gen.hold_setpoint()

@@ -6,9 +6,11 @@ from dataclasses import dataclass, field
 
 FEED_CONTROLWORD = "controlword"
 FEED_VELOCITY_TARGET = "velocity_target"
-FEEDS = frozenset({FEED_CONTROLWORD, FEED_VELOCITY_TARGET})
-"""The streams that feed the watchdog: every valid, accepted controlword and velocity target.
-(DBC face: ``Command`` and ``SpeedSetpoint``.) A refused or E2E-rejected frame does not feed it."""
+FEED_TORQUE_TARGET = "torque_target"
+FEEDS = frozenset({FEED_CONTROLWORD, FEED_VELOCITY_TARGET, FEED_TORQUE_TARGET})
+"""The streams that feed the watchdog: every valid, accepted controlword, velocity target and torque
+target. (DBC face: ``Command`` and ``SpeedSetpoint``; CANopen: 0x6040, 0x60FF, 0x6071.) A refused or
+E2E-rejected frame does not feed it."""
 
 
 @dataclass(slots=True)

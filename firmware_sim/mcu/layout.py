@@ -43,6 +43,7 @@ _FW_PARAM_FLOATS = (
     "obs_lead",         # current-loop lag compensation τ_c/T_speed (1)
     "K_t_hat",          # K̂_t (N·m/A), the observer's torque model
     "inv_J_hat",        # 1/Ĵ (1/(kg·m²)), T̂_L into the SMC feed-forward
+    "torque_max",       # torque mode: |T*| limit (N·m), applied before the current limit
 )
 _FW_PARAM_INTS = ("speed_divider", "ctrl_kind", "pi_anti_windup", "dual_gain", "n_p", "enc_counts",
                   "dob")  # dob: 1 = feed the observer's T̂_L forward (the *-dob controllers)
@@ -60,8 +61,10 @@ _FW_STATE_FLOATS = (
     "omega_hat", "T_hat",        # load-torque observer: estimated speed (rad/s) and T_L (N·m)
     "i_q_obs",                   # the i_q (A) the observer saw on its last period
     "obs_var",                   # mean square of its innovation ((rad/s)²)
+    "torque_ref",                # torque mode: the torque reference T* (N·m)
 )
-_FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault")
+_FW_STATE_INTS = ("enc_prev", "div_count", "enabled", "pwm_on", "fault",
+                  "torque_mode")  # torque_mode: 1 = speed controller bypassed, i_q* = T*/K̂_t
 
 PLANT_PARAM_FIELDS = (
     "R_s", "L", "psi_f", "n_p", "J", "B", "v_dc", "load_base", "sine_amp", "sine_freq", "sine_t0",

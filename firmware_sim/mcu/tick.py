@@ -76,18 +76,43 @@ def load_feedforward(fp, fs):
 
 
 @jit
+def torque_current(T_ref, T_max, K_t_hat, i_max):
+    """Torque mode: i_q* (A) = clip(T*, ±T_max)/K̂_t, clipped to ±i_max. T*, T_max in N·m, K̂_t in N·m/A."""
+    torque = T_ref
+    if torque > T_max:
+        torque = T_max
+    elif torque < -T_max:
+        torque = -T_max
+    i = torque / K_t_hat
+    if i > i_max:
+        i = i_max
+    elif i < -i_max:
+        i = -i_max
+    return i
+
+
+@jit
 def speed_loop(fp, fs, omega_ref, omega_ref_rate):
     """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s.
 
     With fp.dob set, the load-torque observer runs first and its T̂_L is fed forward: T̂_L/K̂_t (A) into
     the PI, T̂_L/Ĵ (rad/s²) into the SMC's F(ω, t).
+
+    In torque mode (fs.torque_mode) the speed controller is bypassed: i_q* = :func:`torque_current`.
+    The observer keeps running; the PI integrator tracks i_q* − K_p·e − T̂_L/K̂_t and the SMC's
+    s-integral is held at 0, so a return to velocity mode starts from the current being applied (PI)
+    or from a fresh sliding surface (SMC) instead of a wound-up integrator.
     """
     F = type(fp.T_s)
     e = omega_ref - fs.omega
     load = F(0.0)
     if fp.dob != 0:
         load = load_feedforward(fp, fs)
-    if fp.ctrl_kind == CTRL_PI:
+    if fs.torque_mode != 0:
+        fs.i_q_ref = torque_current(fs.torque_ref, fp.torque_max, fp.K_t_hat, fp.i_max)
+        fs.speed_int = fs.i_q_ref - fp.pi_kp * e - load / fp.K_t_hat if fp.ctrl_kind == CTRL_PI else F(0.0)
+        fs.s = e
+    elif fp.ctrl_kind == CTRL_PI:
         fs.i_q_ref, fs.speed_int = speed_pi_step(e, fs.speed_int, fp.pi_kp, fp.pi_ki, fp.T_speed, fp.i_max,
                                                  fp.pi_anti_windup != 0, load / fp.K_t_hat)
         fs.s = e
