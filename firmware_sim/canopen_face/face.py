@@ -17,7 +17,7 @@ from another thread. What happens where:
   (0x200D), the NMT stopped state or a reset; in lockstep the pacing loop's stall trip.
 - EMCY from every core emergency and from the face's communication errors.
 
-The core's command watchdog is fed by the controlword and target-velocity writes when 0x200E = 1;
+The core's command watchdog is fed by the controlword, target-velocity and target-torque writes when 0x200E = 1;
 with 0x200E = 0 (the default) the face feeds it every slice and CANopen's own supervision is the
 master-loss detection.
 """
@@ -47,7 +47,14 @@ from firmware_sim.canopen_face.drive_objects import (
 )
 from firmware_sim.canopen_face.objects import ObjectStore, SdoAbortError, load_od
 from firmware_sim.canopen_face.pdo import PdoEngine, PdoLengthError
-from firmware_sim.canopen_face.profile import MODE_CSV, MODE_PV, SUPPORTED_MODES, profile_step, statusword_bits
+from firmware_sim.canopen_face.profile import (
+    MODE_CST,
+    MODE_CSV,
+    MODE_PV,
+    SUPPORTED_MODES,
+    profile_step,
+    statusword_bits,
+)
 from firmware_sim.canopen_face.sdo import SdoServer
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
 from firmware_sim.core import CoreCfg, DriveCore, Emergency, Event, State, StateChanged
@@ -190,6 +197,13 @@ class CanopenFace:
             if default is not None:
                 with contextlib.suppress(Exception):  # a default the core refuses (bridge on) stays as it is
                     self.core.write_param(param, float(default) * factor)
+        self.core.set_torque_limit(self._torque_nm(int(self.store.get(0x6072))))
+        self.core.torque_target(self._torque_nm(int(self.store.get(0x6071))), feed=False)
+        self.core.select_torque_mode(int(self.store.get(0x6060)) == MODE_CST)
+
+    def _torque_nm(self, per_mille: int) -> float:
+        """Per mille of the rated torque 0x6076 → N·m."""
+        return per_mille * self.rated.torque_nm / 1000.0
 
     def _telemetry(self, field: str, factor: float) -> int:
         value = self.core.drive.firmware_value("i_q") * self._k_t if field == "torque" else \
@@ -208,6 +222,8 @@ class CanopenFace:
         torque_pm, current_pm = (per_mille, other) if index == 0x6072 else (other, per_mille)
         amps = min(torque_pm * self.rated.torque_nm / self._k_t, current_pm * self.rated.current_a) / 1000.0
         self._write_core_param(PARAM_CURRENT_LIMIT, amps)
+        if index == 0x6072:  # the CST torque limit (statusword bit 11 when |0x6071| exceeds it)
+            self.core.set_torque_limit(self._torque_nm(per_mille))
 
     @staticmethod
     def _check_mode(value: object) -> None:
@@ -264,14 +280,21 @@ class CanopenFace:
                 self._csv_setpoint()
         elif index == 0x2002 and int(self.store.get(0x6060)) == MODE_CSV:
             self._csv_setpoint()
+        elif index == 0x6071:
+            if self._watchdog_on():
+                self.core.feed("torque_target")
+            self.core.torque_target(self._torque_nm(int(value)), feed=False)  # type: ignore[call-overload]
         elif index == 0x1003 and subindex == 0:
             self.emcy.clear_history()
         elif index == 0x1017:
             self._last_heartbeat_us = self.core.time_us
         elif index == 0x1016:
             self.heartbeats.reset()
-        elif index == 0x6060 and int(value) == MODE_CSV:  # type: ignore[call-overload]
-            self._csv_setpoint()
+        elif index == 0x6060:
+            mode = int(value)  # type: ignore[call-overload]
+            self.core.select_torque_mode(mode == MODE_CST)
+            if mode == MODE_CSV:
+                self._csv_setpoint()
 
     def _watchdog_on(self) -> bool:
         return int(self.store.get(0x200E)) == 1

@@ -7,20 +7,25 @@ fault-reaction ramps and the limits; this module adds what the CiA 402 modes nee
   acceleration 0x6083 (|v| rising) or deceleration 0x6084 (|v| falling); the ramp's slope goes to the
   core as the velocity setpoint's rate, so the sliding-mode controllers get its feed-forward;
 - cyclic synchronous velocity (CSV, mode 9): the target goes to the core as it is, with the rate the
-  master gives in 0x2002.
+  master gives in 0x2002;
+- cyclic synchronous torque (CST, mode 10): the target torque 0x6071 goes to the core's torque mode
+  (speed controller bypassed, i_q* = T*/K̂_t, limited by 0x6072 and the current limit).
 
 Statusword (0x6041) bits: 0-3, 5, 6 from the state; 4 voltage enabled (ready to switch on and every
 state after it, fault reaction included); 7 warning (a communication error is present); 9 remote
 (always: the controlword is processed in every NMT state that has SDO); 10 target reached; 11
 internal limit active; 12 PV: speed = 0 (|v| ≤ 0x606F for 0x6070), CSV: drive follows the command
-value (operation enabled, not halted); 13 PV: max slippage error (never), CSV: reserved (0).
+value (operation enabled, not halted), CST likewise; 13 PV: max slippage error (never), CSV and CST:
+reserved (0). In CST bit 10 is set while the target torque is applied unlimited and bit 11 while
+|0x6071| exceeds 0x6072.
 """
 
 from __future__ import annotations
 
 MODE_PV = 3
 MODE_CSV = 9
-SUPPORTED_MODES = (MODE_PV, MODE_CSV)
+MODE_CST = 10
+SUPPORTED_MODES = (MODE_PV, MODE_CSV, MODE_CST)
 
 SW_VOLTAGE_ENABLED = 1 << 4
 SW_WARNING = 1 << 7
