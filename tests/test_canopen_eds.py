@@ -69,3 +69,22 @@ def test_table_generator_refuses_a_document_without_markers(tmp_path, bad, capsy
     doc.write_text(bad)
     assert eds_table.main([str(doc)]) == 2
     assert "markers" in capsys.readouterr().err
+
+
+def test_speed_controller_object_lists_every_controller_id():
+    from firmware_sim.config import CONTROLLER_NAMES
+
+    od = canopen.import_od(str(eds_path()), 1)
+    var = od[0x2000]
+    assert (var.min, var.max) == (0, len(CONTROLLER_NAMES) - 1)
+    listed = [item.split(" ", 1) for item in var.description.split(", ")]
+    assert [(int(i), name) for i, name in listed] == list(enumerate(CONTROLLER_NAMES))
+    assert CONTROLLER_NAMES[var.default] == "ptasmsc-v2"
+
+
+def test_target_torque_is_pdo_mappable_in_per_mille_of_the_rated_torque():
+    od = canopen.import_od(str(eds_path()), 1)
+    for index in (0x6071, 0x6077):
+        assert od[index].pdo_mappable and od[index].data_type == canopen.objectdictionary.INTEGER16
+    assert od[0x6071].writable and not od[0x6077].writable
+    assert "0x6076" in od[0x6071].unit
