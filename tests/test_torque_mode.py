@@ -15,6 +15,7 @@ import pytest
 from firmware_sim.config import DriveCfg
 from firmware_sim.core import CoreCfg, DriveCore, LimitChanged, State
 from firmware_sim.drive import Drive
+from firmware_sim.errors import ConfigError
 from firmware_sim.mcu.layout import FAULT_NONE, LOG_COLUMNS
 from firmware_sim.mcu.tick import torque_current
 
@@ -81,7 +82,7 @@ def test_torque_limit_and_current_limit():
     log = drive.run(400, 0.0, log=True)
     assert log[-1, COL["i_q_ref"]] == pytest.approx(-10.0, rel=1e-6)
     assert np.mean(log[-100:, COL["T_e"]]) == pytest.approx(-10.0 * K_t, rel=0.02)
-    with pytest.raises(Exception, match="torque limit must be > 0"):
+    with pytest.raises(ConfigError, match="torque limit must be > 0"):
         drive.set_torque_limit(0.0)
 
 

@@ -46,7 +46,8 @@ _FIELDS = {
     "BenchStatus": ("LoadTorque", "TrueSpeed"),
     "SpeedSetpoint": ("SpeedRef",),
 }
-_SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
+SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
+"""Series rebuilt from a log: simulate's SERIES_KEYS without T_L_hat (the drive does not report its observer)."""
 
 
 class ScenarioMismatchError(HostError):
@@ -340,8 +341,8 @@ def analyze_log(path: Path, scenario: object, node_id: int, t0: float | None,
             "the log was recorded with")
     if cover.samples < 2:
         raise HostError(f"{path}: fewer than two telemetry samples inside the run (t0 {t0} by rule {rule!r})")
-    series = ({k: np.concatenate([c[k] for c in kept]) for k in _SERIES_KEYS} if kept
-              else {k: np.zeros(0) for k in _SERIES_KEYS})
+    series = ({k: np.concatenate([c[k] for c in kept]) for k in SERIES_KEYS} if kept
+              else {k: np.zeros(0) for k in SERIES_KEYS})
     coverage = cover.finish(duration)
     metrics = evaluate(scenario, series) if series["t"].size >= 2 else dict.fromkeys(_metric_keys())  # type: ignore[arg-type]
     for w in getattr(scenario, "windows", ()):
