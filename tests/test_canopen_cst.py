@@ -126,3 +126,24 @@ def test_cst_to_csv_and_quick_stop_without_a_fault(bench):
     assert bench.until(lambda: node.state == "SWITCH ON DISABLED", timeout=3.0), node.state
     assert abs(node.sdo["Velocity actual value"].raw) < 1_000
     assert bench.face.core.fault_code == 0
+
+
+def test_cst_by_sdo_on_the_stepped_rig_and_reset_node_leaves_torque_mode():
+    from canopen_rig import CanopenRig
+
+    rig = CanopenRig()
+    try:
+        rig.operational_enabled()
+        assert rig.download(0x6060, 0, 10, 1, signed=True) is None
+        assert rig.read_int(0x6061, signed=True) == 10 and rig.core.torque_mode
+        rated = rig.read_int(0x6076) * 1e-3
+        assert rig.download(0x6071, 0, 26, 2, signed=True) is None  # 1 N·m
+        rig.step(30)
+        assert rig.core.drive.plant_value("T_e") == pytest.approx(0.026 * rated, rel=0.03)
+        assert rig.read_int(0x6077, signed=True) == pytest.approx(26, abs=1)
+        assert rig.download(0x6060, 0, 4, 1, signed=True) is not None  # torque profile mode is not offered
+        rig.nmt(0x81)  # reset node: every object back to its default, PV, torque mode off
+        assert not rig.core.torque_mode and rig.core.torque_target_nm == 0.0
+        assert rig.read_int(0x6060, signed=True) == 3
+    finally:
+        rig.close()
