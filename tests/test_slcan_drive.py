@@ -79,7 +79,9 @@ def drive_behind_adapter(link: Path, *extra: str) -> Iterator[DriveProc]:
 
 
 def run_case2(out: Path, *bus_args: str) -> dict:
-    """``pmsm-host run case2_step ... --json`` in this process → its JSON payload."""
+    """``pmsm-host run case2_step --controller ptasmsc-v2 ... --json`` in this process → its JSON payload.
+
+    One controller, so the log is ``<out>/run.log`` (the scenario lists several)."""
     buf, errors = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(errors):
         rc = host_main(["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(out), "--json", *bus_args])

@@ -51,13 +51,12 @@ def _read_meta(log: Path) -> dict:
 
 
 def _do_analyze(args: argparse.Namespace) -> int:
-    from host.analysis.canlog import ScenarioMismatchError, analyze_log
+    from host.analysis.canlog import SERIES_KEYS, ScenarioMismatchError, analyze_log
     from host.plot import plot_runs
     from host.report_text import metrics_table
     from host.scenario import load_scenario
     from host.scenario_library import find_scenario
     from host.series_io import NpzSeriesWriter, PlotEnvelope
-    from host.simulate import SERIES_KEYS
     from host.supervisor import scenario_digest
 
     if args.node_id is not None and not 1 <= args.node_id <= 31:
@@ -84,9 +83,8 @@ def _do_analyze(args: argparse.Namespace) -> int:
         return analyze_cli(args, sc, meta, node_id)
     out = args.out or args.log.parent
     duration_ticks = int(round(sc.duration_s * 1000))
-    keys = tuple(k for k in SERIES_KEYS if k != "T_L_hat")  # the observer's estimate is not sent over CAN
-    envelope = PlotEnvelope(keys, duration_ticks)
-    writer = NpzSeriesWriter(out / "analyzed_timeseries.npz", keys)
+    envelope = PlotEnvelope(SERIES_KEYS, duration_ticks)
+    writer = NpzSeriesWriter(out / "analyzed_timeseries.npz", SERIES_KEYS)
     try:
         if args.t0 is not None:
             result = analyze_log(args.log, sc, node_id, args.t0, t0_rule="given", sinks=(writer, envelope),
