@@ -315,12 +315,19 @@ class Supervisor:
             for m, d in pending:
                 self._take(m, stamp, d)
 
-    def wait_for_state(self, wanted: State, max_slices: int) -> bool:
-        """Advance until the drive reports ``wanted`` (True) or ``max_slices`` pass (False)."""
-        for _ in range(max_slices):
+    def wait_for_state(self, wanted: State, max_slices: int, controlword: Controlword | None = None) -> bool:
+        """Advance until the drive reports ``wanted`` (True) or ``max_slices`` pass (False).
+
+        With ``controlword``, the Command stream stays on its cycle while waiting (``command_period_s``, the
+        DBC's "at least every 50 ms"): that controlword is sent again each period.
+        """
+        per_command = max(1, int(round(self.cfg.command_period_s / self.cfg.slice_s)))
+        for k in range(1, max_slices + 1):
             if self.state == wanted:
                 return True
             self.advance(1)
+            if controlword is not None and k % per_command == 0 and self.state != wanted:
+                self.send("Command", Controlword=int(controlword))
         return self.state == wanted
 
     def read_param(self, index: int, name: str = "") -> float:
@@ -498,7 +505,7 @@ class Supervisor:
             return
         if self.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE):
             self.send("Command", Controlword=int(Controlword.QUICK_STOP))
-            self.wait_for_state(State.SWITCH_ON_DISABLED,
+            self.wait_for_state(State.SWITCH_ON_DISABLED, controlword=Controlword.QUICK_STOP,
                                 max_slices=int(round(self.cfg.stop_timeout_s / self.cfg.slice_s)))
         self.send("Command", Controlword=int(Controlword.DISABLE_VOLTAGE))
         self.advance(1)

@@ -235,6 +235,16 @@ def test_a_run_ends_with_the_drive_stopped_by_quick_stop_not_by_a_fault(can_runs
     assert run["final_state"] == State.SWITCH_ON_DISABLED and run["final_fault"] == 0
 
 
+def test_the_command_stream_keeps_its_cycle_through_bring_down(can_runs):
+    """drive.dbc: Command "on change, at least every 50 ms" — while the quick stop runs down too."""
+    run = can_runs[("case2_step", "ptasmsc-v2")]
+    codec = Codec(1)
+    stamps = [m.timestamp for m in can.LogReader(str(run["log"]))
+              if not m.is_rx and codec.decode(m, e2e=False).name == "Command"]
+    period = codec.message("Command").cycle_time * 1e-3
+    assert len(stamps) > 10 and np.max(np.diff(stamps)) <= period + 1e-6, np.max(np.diff(stamps))
+
+
 @pytest.mark.parametrize("shift", [2e-7, 6e-7])
 def test_analysis_does_not_depend_on_the_sub_microsecond_part_of_the_log_epoch(can_runs, tmp_path, shift):
     """The same run stamped a fraction of a µs later (as a run whose epoch is not a whole µs would be)
