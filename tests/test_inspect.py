@@ -473,7 +473,7 @@ def test_memory_does_not_grow_with_the_log(tmp_path):
 def test_reader_agrees_with_python_can_on_every_kind_of_line(tmp_path):
     import can
 
-    from host.inspect.frames import iter_chunks
+    from host.canlog_reader import iter_chunks
 
     rng = np.random.default_rng(5)
     lines = []

@@ -5,7 +5,8 @@ recent frame at or before each grid time (10 ms voltages are held). ``omega`` is
 speed when ``BenchStatus`` frames are present (the emulated bench), otherwise the drive's measured
 speed (a real drive); ``T_L`` is the bench's load torque, or zero without a bench.
 
-:func:`analyze_log` streams: the log is read in blocks (:mod:`host.analysis.frames`), so memory is
+:func:`analyze_log` streams: the log is read in chunks (:mod:`host.canlog_reader`, the reader
+``pmsm-host inspect`` uses), so memory is
 bounded for any log size; only the samples inside the scenario's metric windows are kept at full
 rate (``keep="windows"``), the rest goes to the sinks (a series file, a plot envelope).
 
@@ -25,7 +26,7 @@ missing from the 1 ms grid, and the metric windows the log does not cover.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,8 +34,9 @@ from typing import Any
 import numpy as np
 
 from firmware_sim.can_node.database import Codec
-from host.analysis.frames import FrameBlock, read_blocks
+from host.canlog_reader import FrameChunk, LogSummary, iter_chunks
 from host.errors import HostError
+from host.inspect.signals import extract_signal
 
 _HALF_US = 0.5e-6
 SETPOINT_TOLERANCE_RAD_S = 0.01
@@ -49,6 +51,33 @@ _FIELDS = {
 }
 SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
 """Series rebuilt from a log: simulate's SERIES_KEYS without T_L_hat (the drive does not report its observer)."""
+
+
+BLOCK_FRAMES = 200_000
+"""Frames per chunk read from the log (a few tens of MB; the per-chunk work is a few numpy passes)."""
+
+
+@dataclass
+class _Frames:
+    """One message's frames of a chunk: stamps (s, as in the log) and payloads ((n, 8) uint8)."""
+
+    t: np.ndarray
+    data: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+def read_blocks(path: Path) -> Iterator[FrameChunk]:
+    """Chunks of the log at ``path`` with the log's own stamps (s); remote and error frames are dropped
+    (they carry no signals). Raises :class:`host.canlog_reader.LogError` naming where a log goes wrong."""
+    path = Path(path)
+    summary = LogSummary(path, path.suffix.lower())
+    for chunk in iter_chunks(path, summary, BLOCK_FRAMES):
+        if chunk.remote.any() or chunk.error.any():
+            chunk = chunk.select(~(chunk.remote | chunk.error))
+        chunk.t = chunk.t + summary.origin if summary.origin else chunk.t
+        yield chunk
 
 
 class ScenarioMismatchError(HostError):
@@ -81,10 +110,12 @@ class _Classifier:
         self.length = {name: self.codec.message(name).length for name in self.by_key.values()}
         self.signals = {name: {s.name: s for s in self.codec.message(name).signals} for name in self.length}
 
-    def split(self, block: FrameBlock) -> tuple[dict[str, FrameBlock], int, int]:
-        """(frames per message name, frames of other nodes / ids, frames of ours with a wrong length)."""
-        keys = block.ids * 2 + block.ext.astype(np.int64)
-        out: dict[str, FrameBlock] = {}
+    def split(self, block: FrameChunk) -> tuple[dict[str, _Frames], int, int]:
+        """(frames per message name, frames of other nodes / ids, frames of ours with a wrong length).
+
+        CAN FD frames count as other ids: the drive's messages are classic CAN frames."""
+        keys = np.where(block.fd, -1, block.arb_id.astype(np.int64) * 2 + block.extended)
+        out: dict[str, _Frames] = {}
         other = bad = 0
         uniq, inverse = np.unique(keys, return_inverse=True)
         for j, key in enumerate(uniq.tolist()):
@@ -96,13 +127,11 @@ class _Classifier:
             ok = sel & (block.dlc == self.length[name])
             bad += int(sel.sum() - ok.sum())
             if ok.any():
-                out[name] = block.select(ok)
+                out[name] = _Frames(block.t[ok], block.data[ok])
         return out, other, bad
 
-    def decode(self, name: str, frames: FrameBlock, signal: str) -> np.ndarray:
-        from host.analysis.frames import decode_signal
-
-        return decode_signal(self.signals[name][signal], frames.data)
+    def decode(self, name: str, frames: _Frames, signal: str) -> np.ndarray:
+        return extract_signal(frames.data, self.signals[name][signal])
 
 
 def read_log(path: Path, node_id: int) -> DecodedLog:

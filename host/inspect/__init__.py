@@ -2,7 +2,8 @@
 
 Modules, one job each:
 
-- :mod:`.frames`: stream a log (candump ``.log`` parsed directly, other formats via python-can) as chunks;
+- :mod:`host.canlog_reader` (outside this package: analyze reads logs with it too): stream a log
+  (candump ``.log`` parsed directly, other formats via python-can) as chunks;
 - :mod:`.protocol`: databases, frame-id matching and the drive's protocol knowledge (E2E CRC, roles);
 - :mod:`.signals`: vectorised signal decoding;
 - :mod:`.stats`: streaming statistics and quantiles;

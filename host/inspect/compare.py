@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from host.canlog_reader import FrameChunk, LogError, LogSummary, iter_chunks
 from host.errors import HostError
-from host.inspect.frames import FrameChunk, LogError, LogSummary, iter_chunks
 from host.inspect.inspector import key_text
 from host.inspect.protocol import E2E_SIGNALS, DriveRoles, KnownFrame, MessageMatcher, load_databases
 from host.inspect.signals import can_extract, extract_signal

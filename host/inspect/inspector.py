@@ -1,6 +1,6 @@
 """One pass over a log: timing, E2E, bus load, the drive's timeline and latencies, in bounded memory.
 
-:func:`inspect_log` streams the log in chunks (:mod:`.frames`), groups each chunk by identifier and feeds
+:func:`inspect_log` streams the log in chunks (:mod:`host.canlog_reader`), groups each chunk by identifier and feeds
 the per-identifier analyses (:mod:`.timing`, :mod:`.e2e`), the load meter (:mod:`.busload`) and, for the
 drive's messages named by :class:`~.protocol.DriveRoles`, the timeline and latency matchers. The result is
 an :class:`Inspection`; :mod:`.report` turns it into JSON and text.
@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from host.canlog_reader import CHUNK_FRAMES, FrameChunk, LogError, LogSummary, iter_chunks
 from host.errors import HostError
 from host.inspect.busload import LoadMeter, frame_bits_actual, worst_case_bits
 from host.inspect.drivefeed import Decimated, DriveFeed
 from host.inspect.e2e import IdE2E
-from host.inspect.frames import CHUNK_FRAMES, FrameChunk, LogError, LogSummary, iter_chunks
 from host.inspect.latency import LatencyKind
 from host.inspect.protocol import DriveRoles, KnownFrame, MessageMatcher, load_databases
 from host.inspect.timeline import DriveTimeline

@@ -1,9 +1,11 @@
-"""Streaming a CAN log as column chunks (numpy arrays), with bounded memory.
+"""Streaming a CAN log as column chunks (numpy arrays), with bounded memory: the one log reader of
+``pmsm-host inspect`` / ``compare`` (:mod:`host.inspect`) and ``pmsm-host analyze`` (:mod:`host.analysis.canlog`).
 
 ``candump -L`` logs (``.log``) are parsed here directly, a block of lines at a time (python-can's reader
 builds one :class:`can.Message` per frame and runs at about 120k frames/s; this one at 800k+). Every other
 format python-can reads (``.asc``, ``.blf``, ...) goes through :class:`can.LogReader` and is batched into
-the same chunks.
+the same chunks. Blank lines and ``#`` comment lines of a ``.log`` are skipped; a malformed line is a
+:class:`LogError` naming its number and showing it (or saying it is not text).
 
 A chunk holds up to ``chunk_frames`` frames in log order. ``data`` keeps the first 8 payload bytes of each
 frame (zero padded); ``payload`` keeps each frame's whole payload as hex text (CAN FD frames carry up to
@@ -30,6 +32,8 @@ _CAN_ERR_FLAG = 0x20000000
 _CAN_ID_MASK = 0x1FFFFFFF
 _DIRECTIONS = (b"R", b"T", b"r", b"t")
 _DIRECTION_SET = set(_DIRECTIONS)
+_READ_ERRORS = (ValueError, struct.error, EOFError, UnicodeDecodeError, OSError, IndexError, KeyError)
+"""What python-can's readers raise on a file that is not of their format (plus BLFParseError)."""
 
 
 class LogError(HostError):
@@ -138,7 +142,7 @@ def _parse_line(raw: bytes) -> _Line:
     """One candump -L line, strictly; ValueError with the reason in words."""
     parts = raw.split()
     if len(parts) not in (3, 4):
-        raise ValueError("not a candump -L line '(time) interface id#data'")
+        raise ValueError("not a candump frame '(time) interface id#data'")
     stamp, channel, frame = parts[0], parts[1], parts[2]
     if len(parts) == 4 and parts[3] not in _DIRECTIONS:
         raise ValueError(f"unexpected field {parts[3]!r} after the frame")
@@ -173,6 +177,33 @@ def _parse_line(raw: bytes) -> _Line:
             raise ValueError(f"{dlc} data bytes is too long for a {'CAN FD' if fd else 'classic CAN'} frame")
         payload = rest
     return _Line(t, value & _CAN_ID_MASK, extended, remote, fd, error, dlc, payload, channel.decode("utf-8", "replace"))
+
+
+def _skipped(raw: bytes) -> bool:
+    """A blank or ``#`` comment line (no frame)."""
+    text = raw.strip()
+    return not text or text.startswith(b"#")
+
+
+def _shown(raw: bytes) -> str:
+    """A log line as the user should see it in an error: quoted text, or where it stops being text."""
+    text = raw.rstrip(b"\r\n")[:80]
+    try:
+        return repr(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        return f"byte {text[exc.start]:#04x} at column {exc.start + 1} is not text (a binary file?)"
+
+
+def _reason(exc: BaseException) -> str:
+    """What python-can's reader tripped over, in words rather than Python's."""
+    if isinstance(exc, UnicodeDecodeError):
+        return (f"byte {exc.object[exc.start]:#04x} at offset {exc.start} of a line is not text "
+                "(a binary file, or a log of another format?)")
+    if isinstance(exc, ValueError) and "unpack" in str(exc):
+        return "a line lacks the fields of a frame of this format"
+    if isinstance(exc, struct.error | EOFError):
+        return "the binary structure ends early or is corrupt (truncated or another format)"
+    return f"{type(exc).__name__}: {exc}" if not isinstance(exc, OSError | ValueError) else str(exc)
 
 
 def _chunk_from_lines(lines: list[_Line], first_line: int, summary: LogSummary) -> FrameChunk:
@@ -242,13 +273,13 @@ def _mixed_chunk(block: list[bytes], start: int, summary: LogSummary) -> FrameCh
 
     None if the block is not like that (the careful parser then reads it all and names any bad line).
     """
-    special = [k for k, ln in enumerate(block) if b"##" in ln or b"#R" in ln or b"#r" in ln or not ln.strip()]
+    special = [k for k, ln in enumerate(block) if b"##" in ln or b"#R" in ln or b"#r" in ln or _skipped(ln)]
     if not special or len(special) > len(block) // 4:
         return None
     skip = set(special)
     plain_idx = [k for k in range(len(block)) if k not in skip]
     try:
-        odd = [(k, _parse_line(block[k])) for k in special if block[k].strip()]
+        odd = [(k, _parse_line(block[k])) for k in special if not _skipped(block[k])]
     except (ValueError, UnicodeDecodeError):
         return None
     plain = _fast_chunk([block[k] for k in plain_idx], start, summary) if plain_idx else _empty_chunk()
@@ -285,21 +316,21 @@ def _candump_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> Itera
             if chunk is None:
                 parsed: list[_Line] = []
                 for k, raw in enumerate(block):
-                    if not raw.strip():
+                    if _skipped(raw):
                         continue
                     try:
                         parsed.append(_parse_line(raw))
                     except (ValueError, UnicodeDecodeError) as exc:
                         number = start + k
+                        reason = "not text" if isinstance(exc, UnicodeDecodeError) else str(exc)
                         if at_end and k == len(block) - 1:
-                            summary.truncated_tail = (f"line {number} is cut off ({exc}); it was ignored")
+                            summary.truncated_tail = (f"line {number} is cut off ({reason}); it was ignored")
                             break
-                        text = raw[:60].decode("ascii", "replace").strip()
-                        raise LogError(f"{path}: line {number}: {exc}: {text!r}") from None
+                        raise LogError(f"{path}: line {number}: {reason}: {_shown(raw)}") from None
                 if not parsed:
                     continue
                 chunk = _chunk_from_lines(parsed, start, summary)
-            if at_end and summary.truncated_tail is None and block[-1].strip():
+            if at_end and summary.truncated_tail is None and not _skipped(block[-1]):
                 summary.truncated_tail = (f"the file does not end with a newline: its last line ({line_no}) may be "
                                           "cut off; it was read as it stands")
             if not len(chunk):
@@ -314,7 +345,7 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
     import can
     from can.io.blf import BLFParseError
 
-    errors = (ValueError, struct.error, BLFParseError, EOFError, UnicodeDecodeError, OSError, IndexError)
+    errors = (*_READ_ERRORS, BLFParseError)
     if path.suffix.lower() == ".blf":
         with path.open("rb") as f:
             magic = f.read(4)
@@ -323,7 +354,7 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
     try:
         reader = can.LogReader(str(path))
     except errors as exc:
-        raise LogError(f"{path}: cannot read the log: {exc}") from None
+        raise LogError(f"{path}: cannot read the log (not a valid {path.suffix} log): {_reason(exc)}") from None
     lines: list[_Line] = []
     number = 0
     try:
@@ -341,7 +372,8 @@ def _python_can_chunks(path: Path, summary: LogSummary, chunk_frames: int) -> It
                 yield chunk
                 lines = []
     except errors as exc:
-        raise LogError(f"{path}: cannot read the log after frame {number}: {exc}") from None
+        raise LogError(f"{path}: cannot read the log (not a valid {path.suffix} log) after frame {number}: "
+                       f"{_reason(exc)}") from None
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:
