@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from firmware_sim.can_node.database import Codec
-from host.canlog_reader import FrameChunk, LogSummary, iter_chunks
+from host.canlog_reader import CHUNK_FRAMES, FrameChunk, LogSummary, iter_chunks
 from host.errors import HostError
 from host.inspect.signals import extract_signal
 
@@ -53,10 +53,6 @@ SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref",
 """Series rebuilt from a log: simulate's SERIES_KEYS without T_L_hat (the drive does not report its observer)."""
 
 
-BLOCK_FRAMES = 200_000
-"""Frames per chunk read from the log (a few tens of MB; the per-chunk work is a few numpy passes)."""
-
-
 @dataclass
 class _Frames:
     """One message's frames of a chunk: stamps (s, as in the log) and payloads ((n, 8) uint8)."""
@@ -73,7 +69,7 @@ def read_blocks(path: Path) -> Iterator[FrameChunk]:
     (they carry no signals). Raises :class:`host.canlog_reader.LogError` naming where a log goes wrong."""
     path = Path(path)
     summary = LogSummary(path, path.suffix.lower())
-    for chunk in iter_chunks(path, summary, BLOCK_FRAMES):
+    for chunk in iter_chunks(path, summary, CHUNK_FRAMES):
         if chunk.remote.any() or chunk.error.any():
             chunk = chunk.select(~(chunk.remote | chunk.error))
         chunk.t = chunk.t + summary.origin if summary.origin else chunk.t
