@@ -149,6 +149,8 @@ def test_cycle_times(drive_db: Database, bench_db: Database) -> None:
     cycles = {m.name: m.cycle_time for m in drive_db.messages + bench_db.messages if m.cycle_time}
     assert cycles == EXPECTED_CYCLES_MS
     assert drive_db.get_message_by_name("Command").send_type == "CyclicAndSpontaneous"
+    # the drive also sends a Heartbeat at once on every state change (and on a controller or limit change)
+    assert drive_db.get_message_by_name("Heartbeat").send_type == "CyclicAndSpontaneous"
     assert drive_db.get_message_by_name("Emergency").send_type == "Spontaneous"
 
 

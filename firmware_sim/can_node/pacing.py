@@ -11,7 +11,10 @@ counted as an ``overrun``. The FIFO is serviced at slice boundaries.
   that is not a whole number of slices) and calls ``face.answer_sync(request)``. Deterministic and as
   fast as the bus allows. If the host falls silent for ``stall_timeout_s`` of wall time while the
   bridge is on, the loop calls ``face.stall(CommandTimeout)``: drive time cannot advance, so the
-  watchdog (which runs on drive time) would never fire otherwise.
+  watchdog (which runs on drive time) would never fire otherwise. Idle heartbeats (``face.send_idle``,
+  every ``idle_heartbeat_s`` of wall time) go out only while no host steps the drive: before the first
+  SYNC and once ``stall_timeout_s`` has passed without one. A stepped drive's frames therefore depend
+  on the host's frames only, not on how fast the machine is: lockstep logs are reproducible.
 - ``realtime``: drive time is locked to the wall clock (scaled by ``time_scale``). Between two slice
   deadlines the loop only moves frames from the bus into the FIFO (cheap: an id filter); at the
   deadline it takes what is already waiting on the bus (at most one FIFO depth), services the FIFO
@@ -148,10 +151,16 @@ def _guarded_slice(face: Face) -> None:
 
 
 def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    """Lockstep: drive time advances only by SYNC. Wall time decides two things only: while no host
+    is stepping the drive (before the first SYNC, or ``stall_timeout_s`` after the last one) an idle
+    heartbeat every ``idle_heartbeat_s`` announces the drive; a host silent for ``stall_timeout_s``
+    with the bridge on trips it. While a host steps it, every frame comes from a SYNC or a host frame,
+    so two runs of one host script give the same frames however slow the machine is."""
     core = face.core
     fifo = RxFifo(face)
     last_sync = last_beat = time.monotonic()
     powered = False
+    stepping = False  # a host has sent a SYNC within stall_timeout_s
     while not stop.is_set():
         msg = face.bus.recv(timeout=pacing.idle_heartbeat_s)
         now = time.monotonic()
@@ -164,13 +173,17 @@ def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> Non
         powered = core.powered
         if request is not None:
             run_request(face, request)
-            last_sync = last_beat = now
+            last_sync = now
+            stepping = True
             continue
-        if now - last_beat >= pacing.idle_heartbeat_s:
-            if core.powered and now - last_sync > pacing.stall_timeout_s:
-                face.stall(layout.FAULT_COMMAND_TIMEOUT)
-            else:
-                face.send_idle()
+        if now - last_sync > pacing.stall_timeout_s:
+            if core.powered:
+                face.stall(layout.FAULT_COMMAND_TIMEOUT)  # announces the fault (heartbeat, emergency)
+                powered = core.powered
+                last_beat = now
+            stepping = False  # the host has gone: announce the drive again
+        if not stepping and now - last_beat >= pacing.idle_heartbeat_s:
+            face.send_idle()
             last_beat = now
 
 
