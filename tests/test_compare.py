@@ -17,14 +17,10 @@ REPO = Path(__file__).resolve().parents[1]
 PYTHON = REPO / ".venv" / "bin" / "python"
 CASE2 = REPO / "scenarios" / "case2_step.toml"
 
-# `pmsm-host run` with the embedded drive's idle heartbeat (firmware_sim/can_node/pacing.py: a heartbeat
-# whenever no frame arrives for 0.1 s of *wall* time, also in lockstep) pushed out to 2 s. On a loaded
-# machine the 0.1 s heartbeat lands in the log at a different place in each run, so two lockstep runs
-# are not the same frames: `compare` says so (test_an_extra_frame_is_named), and that is a finding about
-# the lockstep mode. Here the runs are meant to be identical, so the wall clock is kept out.
-_RUN = ("import functools, sys\n"
-        "import host.embedded as embedded\n"
-        "embedded.PacingCfg = functools.partial(embedded.PacingCfg, idle_heartbeat_s=2.0)\n"
+# `pmsm-host run` as it is: lockstep logs no longer depend on wall time (the embedded drive has no
+# wall-clock idle heartbeat; tests/test_lockstep_determinism.py covers a threaded lockstep node), so two
+# runs of one scenario are the same frames.
+_RUN = ("import sys\n"
         "from host.cli.main import main\n"
         "sys.exit(main(sys.argv[1:]))\n")
 

@@ -143,6 +143,27 @@ def run_request(face: Face, request: SyncRequest) -> None:
     face.answer_sync(request)
 
 
+class LockstepStepper:
+    """Lockstep pacing without a thread or a wall clock: the host's frames are handed in one by one
+    (:meth:`deliver`, called in the host's thread by an in-process link such as
+    :class:`~firmware_sim.can_node.lockstep_link.LockstepLink`).
+
+    Each frame goes through the acceptance filter and the receive FIFO and is serviced at once, and a
+    SYNC runs its slices before :meth:`deliver` returns: the same frames in the same order as the
+    threaded loop of :func:`serve`, which services each frame as it arrives too.
+    """
+
+    def __init__(self, face: Face) -> None:
+        self.face = face
+        self._fifo = RxFifo(face)
+
+    def deliver(self, msg: can.Message) -> None:
+        self._fifo.push(msg)
+        request = self._fifo.service()
+        if request is not None:
+            run_request(self.face, request)
+
+
 def _guarded_slice(face: Face) -> None:
     try:
         face.run_slice()

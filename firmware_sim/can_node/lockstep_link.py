@@ -1,0 +1,100 @@
+"""A private two-ended python-can bus on which a host steps an in-process drive in lockstep, in one thread.
+
+:class:`LockstepLink` joins a host end and a drive end, both :class:`can.BusABC`: every frame goes
+through ``send`` on one end and ``recv`` (or the drive face's receive path) on the other, so loggers,
+``Notifier``\\ s and wrappers of either end see every frame as on any python-can interface. What it
+saves over python-can's ``virtual`` bus between two threads:
+
+- **No thread hand-off per slice.** A frame the host sends is delivered to the drive *synchronously*
+  (:class:`~firmware_sim.can_node.pacing.LockstepStepper`: acceptance filter, receive FIFO, the face's
+  receive; a ``BenchSync`` runs its slices before ``send`` returns). The drive's frames wait in the
+  host end's queue until the host reads them. The frame order is exactly that of the threaded lockstep
+  loop (:func:`~firmware_sim.can_node.pacing.serve`), which also services each frame as it arrives.
+- **No deep copy.** The ``Message`` object is handed over (``virtual`` deep-copies it for every
+  receiver). Both senders build a fresh ``Message`` per frame and never touch it after ``send``; the
+  receiving end stamps it as ``virtual`` does (``timestamp`` = wall time, ``channel``, ``is_rx``).
+
+No wall-clock work: no idle heartbeat and no stall trip (the host is this process: when it stops,
+the drive stops with it). Drive time advances only by the host's SYNCs, as in any lockstep run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import can
+
+from firmware_sim.can_node.pacing import Face, LockstepStepper
+
+
+class _End(can.BusABC):
+    """One end of a :class:`LockstepLink`."""
+
+    def __init__(self, link: LockstepLink, name: str, **kwargs: Any) -> None:
+        super().__init__(channel=link.channel, **kwargs)
+        self._link = link
+        self.channel_info = f"lockstep link {link.channel} ({name} end)"
+        self.inbox: deque[can.Message] = deque()
+        self._open = True
+
+    def _check_open(self) -> None:
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # nothing can arrive while this thread waits: the other end only sends when this thread calls it
+        self._check_open()
+        return (self.inbox.popleft() if self.inbox else None), False
+
+    def _hand_over(self, msg: can.Message) -> can.Message:
+        msg.timestamp = time.time()
+        msg.channel = self._link.channel
+        msg.is_rx = True
+        return msg
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._open = False
+
+
+class _HostEnd(_End):
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_open()
+        stepper = self._link.stepper
+        if stepper is not None:
+            stepper.deliver(self._hand_over(msg))
+
+
+class _DriveEnd(_End):
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_open()
+        host = self._link.host
+        if host._open:
+            host.inbox.append(self._hand_over(msg))
+
+
+class LockstepLink:
+    """The host end (:attr:`host`) and the drive end (:attr:`drive`) of a private in-process bus.
+
+    Build the drive's face on :attr:`drive`, then :meth:`attach` it; from then on every frame sent on
+    :attr:`host` is delivered to the face at once.
+    """
+
+    def __init__(self, channel: str = "lockstep0") -> None:
+        self.channel = channel
+        self.stepper: LockstepStepper | None = None
+        self.host: _HostEnd = _HostEnd(self, "host")
+        self.drive: _DriveEnd = _DriveEnd(self, "drive")
+
+    def attach(self, face: Face) -> None:
+        """Deliver the host's frames to ``face`` (whose ``bus`` must be :attr:`drive`)."""
+        if face.bus is not self.drive:
+            raise ValueError("the face must send on the link's drive end")
+        self.stepper = LockstepStepper(face)
+
+    def shutdown(self) -> None:
+        self.stepper = None
+        self.host.shutdown()
+        self.drive.shutdown()
