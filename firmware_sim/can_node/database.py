@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping
+import struct
+import sys
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -228,6 +230,79 @@ def write_node_dbc(node_id: int, path: str | Path, which: Which = "drive") -> Pa
     return path
 
 
+@dataclass(frozen=True, slots=True)
+class _Field:
+    """One signal's place in the payload word (little-endian bit numbering) and its conversion."""
+
+    name: str
+    shift: int
+    length: int
+    signed: bool
+    float_format: str | None
+    """``struct`` format of a float signal (``<f``/``<d``), None for an integer signal."""
+    to_raw: Callable[[float], int | float]
+    to_scaled: Callable[..., int | float]
+
+
+class _Packer:
+    """The payload layout of one message, built once from its cantools definition.
+
+    The DBC stays the only source of the layout: start bits, lengths, signedness, float types and the
+    conversions (cantools' own ``numeric_scaled_to_raw`` / ``raw_to_scaled``, so rounding is cantools')
+    all come from the loaded message; only the bit packing is done here, as one integer, instead of by
+    cantools' general (validating, big- and little-endian) codec. ``tests/test_packers.py`` checks it
+    against cantools on every message, on edge and random values.
+    """
+
+    def __init__(self, message: DbcMessage) -> None:
+        self.length = message.length
+        fields = []
+        for s in message.signals:
+            if s.byte_order != "little_endian" or s.multiplexer_ids or s.is_multiplexer:
+                raise ValueError(f'signal {s.name} of "{message.name}": only plain little-endian signals')
+            fmt = None
+            if s.is_float:
+                fmt = {32: "<f", 64: "<d"}[s.length]
+            fields.append(_Field(s.name, s.start, s.length, s.is_signed, fmt, s.conversion.numeric_scaled_to_raw,
+                                 s.conversion.raw_to_scaled))
+        self.fields = tuple(fields)
+        self.names = frozenset(f.name for f in fields)
+
+    def pack(self, values: Mapping[str, int | float]) -> bytes:
+        """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
+        word = 0
+        for f in self.fields:
+            raw = f.to_raw(values[f.name])
+            if f.float_format is not None:
+                bits = int.from_bytes(struct.pack(f.float_format, raw), "little")
+            else:
+                bits = int(raw) & ((1 << f.length) - 1)
+            word |= bits << f.shift
+        return word.to_bytes(self.length, "little")
+
+    def unpack(self, data: bytes) -> dict[str, int | float]:
+        """Physical values of a payload of the message's length (value tables as plain ints)."""
+        word = int.from_bytes(data, "little")
+        out: dict[str, int | float] = {}
+        for f in self.fields:
+            raw = (word >> f.shift) & ((1 << f.length) - 1)
+            if f.float_format is not None:
+                out[f.name] = f.to_scaled(struct.unpack(f.float_format, raw.to_bytes(f.length // 8, "little"))[0],
+                                          False)
+                continue
+            if f.signed and raw >> (f.length - 1):
+                raw -= 1 << f.length
+            out[f.name] = f.to_scaled(raw, False)
+        return out
+
+
+def _packer(message: DbcMessage) -> _Packer | None:
+    try:
+        return _Packer(message)
+    except (ValueError, KeyError):
+        return None  # a layout the packer does not cover: cantools' codec serves it
+
+
 @dataclass(slots=True)
 class _Entry:
     message: DbcMessage
@@ -235,6 +310,12 @@ class _Entry:
     protected: bool
     limits: tuple[tuple[str, float | None, float | None, float], ...]
     """(signal, minimum, maximum, tolerance) for the range checks."""
+    packer: _Packer | None
+    """Fast codec from the DBC (None: cantools' codec)."""
+    user_signals: frozenset[str]
+    """Signals the caller gives to :meth:`Codec.encode` (all but the E2E ``Crc`` and ``Counter``)."""
+    bounds: dict[str, tuple[float, float]]
+    """[minimum, maximum] of each signal (± the largest float where the DBC gives none)."""
 
 
 def _is_number(value: object) -> bool:
@@ -245,7 +326,30 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
     names = {s.name for s in message.signals}
     limits = tuple(
         (s.name, s.minimum, s.maximum, abs(s.conversion.scale) * 1e-6) for s in message.signals)
-    return _Entry(message, bus, all(n in names for n in E2E_SIGNALS), limits)
+    protected = all(n in names for n in E2E_SIGNALS)
+    big = sys.float_info.max  # finite, so an infinite value is never "in range"
+    bounds = {s.name: (-big if s.minimum is None else float(s.minimum),
+                       big if s.maximum is None else float(s.maximum)) for s in message.signals}
+    return _Entry(message, bus, protected, limits, _packer(message),
+                  frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds)
+
+
+_PLAIN_NUMBERS = (int, float)
+
+
+def _plain_in_range(entry: _Entry, values: Mapping[str, object]) -> bool:
+    """Every value a finite int/float within its signal's [minimum, maximum], exactly the signals due:
+    what cantools' strict encode accepts without question (anything else goes through cantools)."""
+    if values.keys() != entry.user_signals:
+        return False
+    bounds = entry.bounds
+    for key, value in values.items():
+        if type(value) not in _PLAIN_NUMBERS:
+            return False
+        low, high = bounds[key]
+        if not low <= value <= high:  # False for NaN
+            return False
+    return True
 
 
 class Codec:
@@ -337,6 +441,8 @@ class Codec:
         :raises EncodeError: for missing or extra signals, values out of range, NaN or infinity.
         """
         entry = self._lookup(name)
+        if entry.packer is not None and _plain_in_range(entry, signals):
+            return self._pack(entry, name, signals)
         values = dict(signals)
         for key, value in values.items():
             if _is_number(value) and not math.isfinite(float(value)):  # type: ignore[arg-type]
@@ -364,22 +470,35 @@ class Codec:
         return can.Message(arbitration_id=fid, data=data, is_extended_id=entry.bus == "bench", dlc=DLC,
                            is_remote_frame=False, is_fd=False, is_rx=False)
 
+    def _pack(self, entry: _Entry, name: str, signals: Mapping[str, int | float]) -> can.Message:
+        """:meth:`encode` of values already known to be valid, with the message's packer."""
+        fid = frame_id_for(entry.message.frame_id, self._node_id)
+        if entry.protected:
+            counter = self._tx_counter.get(name, 0)
+            data = protect(fid & 0xFFFF, entry.packer.pack({**signals, "Crc": 0, "Counter": counter}),  # type: ignore[union-attr]
+                           counter)
+            self._tx_counter[name] = next_counter(counter)
+        else:
+            data = entry.packer.pack(signals)  # type: ignore[union-attr]
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=entry.bus == "bench", dlc=DLC,
+                           is_remote_frame=False, is_fd=False, is_rx=False)
+
     def encode_saturated(self, name: str, /, **signals: int | float | str) -> can.Message:
         """:meth:`encode` after clamping numeric values to each signal's [minimum, maximum].
 
         For telemetry, where a value beyond the scale (a speed past 1000 rad/s during a fault) should
         be sent as the scale's end rather than stop the sender. NaN still raises :class:`EncodeError`.
         """
-        message = self.message(name)
-        names = {signal.name: signal for signal in message.signals}
+        entry = self._lookup(name)
+        bounds = entry.bounds
         clamped: dict[str, int | float | str] = {}
         for key, value in signals.items():
-            signal = names.get(key)
-            if signal is not None and _is_number(value):
-                if signal.minimum is not None and value < signal.minimum:  # type: ignore[operator]
-                    value = signal.minimum
-                elif signal.maximum is not None and value > signal.maximum:  # type: ignore[operator]
-                    value = signal.maximum
+            limits = bounds.get(key)
+            if limits is not None and _is_number(value):
+                if value < limits[0]:  # type: ignore[operator]
+                    value = entry.message.get_signal_by_name(key).minimum
+                elif value > limits[1]:  # type: ignore[operator]
+                    value = entry.message.get_signal_by_name(key).maximum
             clamped[key] = value
         return self.encode(name, **clamped)
 
@@ -462,6 +581,8 @@ class Codec:
 
     @staticmethod
     def _raw_decode(entry: _Entry, data: bytes) -> dict[str, int | float]:
+        if entry.packer is not None and len(data) == entry.packer.length:
+            return entry.packer.unpack(data)
         return entry.message.decode(data, decode_choices=False, allow_truncated=False)  # type: ignore[return-value]
 
     def _checker(self, name: str) -> E2EReceiver:

@@ -12,6 +12,7 @@ runs in lockstep with a host, in real time, or stepped directly by a test.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -395,7 +396,7 @@ class DriveNode:
 
     def _send(self, name: str, **signals: float | int) -> None:
         # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
-        clean = {k: (v if np.isfinite(v) else 0) for k, v in signals.items()}
+        clean = {k: (v if math.isfinite(v) else 0) for k, v in signals.items()}
         self._transmit(self.codec.encode_saturated(name, **clean))
 
     def send_heartbeat(self) -> None:
