@@ -316,6 +316,8 @@ class _Entry:
     """Signals the caller gives to :meth:`Codec.encode` (all but the E2E ``Crc`` and ``Counter``)."""
     bounds: dict[str, tuple[float, float]]
     """[minimum, maximum] of each signal (± the largest float where the DBC gives none)."""
+    accept: tuple[tuple[str, float, float], ...]
+    """(signal, lowest, highest) a received value may have: the range widened by the tolerance."""
 
 
 def _is_number(value: object) -> bool:
@@ -330,8 +332,10 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
     big = sys.float_info.max  # finite, so an infinite value is never "in range"
     bounds = {s.name: (-big if s.minimum is None else float(s.minimum),
                        big if s.maximum is None else float(s.maximum)) for s in message.signals}
+    accept = tuple((name, -big if low is None else low - tol, big if high is None else high + tol)
+                   for name, low, high, tol in limits)
     return _Entry(message, bus, protected, limits, _packer(message),
-                  frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds)
+                  frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds, accept)
 
 
 _PLAIN_NUMBERS = (int, float)
@@ -395,6 +399,7 @@ class Codec:
                 self._by_base_id[base] = entry
         self._tx_counter: dict[str, int] = {}
         self._checkers: dict[tuple[str, int], E2EReceiver] = {}
+        self._frame_ids = {name: frame_id_for(e.message.frame_id, node_id) for name, e in self._by_name.items()}
 
     @property
     def node_id(self) -> int:
@@ -472,7 +477,7 @@ class Codec:
 
     def _pack(self, entry: _Entry, name: str, signals: Mapping[str, int | float]) -> can.Message:
         """:meth:`encode` of values already known to be valid, with the message's packer."""
-        fid = frame_id_for(entry.message.frame_id, self._node_id)
+        fid = self._frame_ids[name]
         if entry.protected:
             counter = self._tx_counter.get(name, 0)
             data = protect(fid & 0xFFFF, entry.packer.pack({**signals, "Crc": 0, "Counter": counter}),  # type: ignore[union-attr]
@@ -491,6 +496,17 @@ class Codec:
         """
         entry = self._lookup(name)
         bounds = entry.bounds
+        if entry.packer is not None and signals.keys() == entry.user_signals:  # the common case, at once
+            fast: dict[str, int | float] = {}
+            for key, value in signals.items():
+                if type(value) not in _PLAIN_NUMBERS or value != value:  # value != value: NaN
+                    break
+                low, high = bounds[key]
+                fast[key] = value if low <= value <= high else (
+                    entry.message.get_signal_by_name(key).minimum if value < low
+                    else entry.message.get_signal_by_name(key).maximum)
+            else:
+                return self._pack(entry, name, fast)
         clamped: dict[str, int | float | str] = {}
         for key, value in signals.items():
             limits = bounds.get(key)
@@ -563,10 +579,10 @@ class Codec:
                                  name=name, node_id=self._node_id, e2e=status,
                                  signals=self._raw_decode(entry, data))
         signals = self._raw_decode(entry, data)
-        for key, low, high, tol in entry.limits:
+        for key, lowest, highest in entry.accept:
             value = signals[key]
-            if not math.isfinite(value) or (low is not None and value < low - tol) or (
-                    high is not None and value > high + tol):
+            if not lowest <= value <= highest:  # also NaN and infinity (the bounds are finite)
+                _, low, high, _ = next(lim for lim in entry.limits if lim[0] == key)
                 raise FrameError("range", fid, f"signal {key} = {value} is outside [{low}, {high}]",
                                  name=name, node_id=self._node_id, signals=signals, e2e=status)
         return Decoded(name=name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
