@@ -20,11 +20,14 @@ counted as an ``overrun``. The FIFO is serviced at slice boundaries.
   deadline it takes what is already waiting on the bus (at most one FIFO depth), services the FIFO
   (at most its depth of frames) and runs the slice, so a flood can cost frames but never a slice. A
   slice that starts more than half a slice late is counted as late; more than ``resync_slices``
-  behind, the schedule restarts from now instead of bursting to catch up.
+  behind, the schedule restarts from now instead of bursting to catch up. The objects that exist
+  when the loop starts are frozen out of the garbage collector (``gc.freeze``), so a collection
+  inside a slice scans only what slices allocated.
 """
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections import deque
@@ -209,6 +212,11 @@ def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> Non
 
 
 def _serve_realtime(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    # Everything built so far (the drive, compiled kernels, the databases) lives as long as the drive:
+    # moved out of the collector's reach, a collection scans only what slices allocate since, so a
+    # full collection cannot stall a slice for the whole heap's time.
+    gc.collect()
+    gc.freeze()
     core = face.core
     fifo = RxFifo(face)
     period = core.slice_s / pacing.time_scale
