@@ -1,14 +1,13 @@
-"""PNG plots of runs: speed with its reference, and i_q with i_q* (what a person looks at first)."""
+"""PNG plots of runs: speed with its reference, and i_q with i_q* (what a person looks at first).
+
+A long run is plotted from a decimated envelope (:class:`host.series_io.PlotEnvelope`).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 
@@ -18,8 +17,15 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
 
     With ``zoom`` = (t0, t1) a second column shows that interval enlarged (an event).
     """
+    # here, not at import: `pmsm-host --help` must not pay for matplotlib; a Figure with the Agg canvas,
+    # not pyplot (no global figure registry, and pyplot's import is the slower part of a first plot)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     cols = 2 if zoom else 1
-    fig, axes = plt.subplots(3, cols, figsize=(7 * cols, 8), sharex="col", squeeze=False)
+    fig = Figure(figsize=(7 * cols, 8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, cols, sharex="col", squeeze=False)
     for c in range(cols):
         ax_w, ax_i, ax_t = axes[0, c], axes[1, c], axes[2, c]
         for k, (label, s) in enumerate(runs):
@@ -44,8 +50,8 @@ def plot_runs(runs: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: Path, 
         if c == 1:
             ax_w.set_title(f"zoom {zoom[0]:g}-{zoom[1]:g} s", fontsize=10)  # type: ignore[index]
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11 / cols, right=1 - 0.02 / cols, bottom=0.07, top=0.93, hspace=0.12,
+                        wspace=0.18)  # fixed margins: tight_layout would render the figure twice
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -1,4 +1,4 @@
-"""``pmsm-drive --interface I --channel C [--node-id N] [--pacing realtime|lockstep]``: the drive process.
+"""``pmsm-drive -i I -c C [--node-id N] [--pacing realtime|lockstep]``: the drive process.
 
 ``--interface slcan-pty [--pty-link PATH]`` puts the drive behind an emulated USB-CAN adapter instead: a
 pseudo-terminal speaking SLCAN (docs/slcan.md); its path is the one line on stdout, ``slcan-pty: PATH``.
@@ -14,26 +14,24 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from firmware_sim.can_node.bus_options import add_bus_options, open_bus
-from firmware_sim.can_node.node import DriveNode, NodeCfg
-from firmware_sim.can_node.pacing import PACINGS, PacingCfg, serve
-from firmware_sim.cli_options import add_set_option
-from firmware_sim.config import CONTROLLER_NAMES, DriveCfg
-from firmware_sim.drive import Drive
-from firmware_sim.errors import ConfigError
-from firmware_sim.slcan import BITRATES, PTY_LINE_PREFIX, open_adapter_bus
+from firmware_sim.can_node.bus_options import add_bus_options
+from firmware_sim.cli_options import VersionAction, add_set_option
+from firmware_sim.config import CONTROLLER_NAMES
 
+PACINGS = ("lockstep", "realtime")
 SLCAN_PTY = "slcan-pty"
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pmsm-drive",
+        usage="pmsm-drive [-h] [--version] -i INTERFACE [-c CHANNEL] [options]\n       pmsm-drive bench [-h] [options]",
         description="The emulated PMSM drive as a CAN node (any python-can interface). "
-        "`pmsm-drive bench` measures the compiled tick instead.")
-    p.add_argument("--interface", "-i", required=True, help="python-can interface: socketcan, virtual, "
+        "`pmsm-drive bench --help`: measure the compiled tick instead.")
+    p.add_argument("--version", action=VersionAction, prog="pmsm-drive")
+    p.add_argument("-i", "--interface", required=True, help="python-can interface: socketcan, virtual, "
                    "udp_multicast, slcan, ...; or slcan-pty: serve an emulated SLCAN adapter on a new pty")
-    p.add_argument("--channel", "-c", default=None, help="channel, e.g. vcan0 (none with slcan-pty)")
+    p.add_argument("-c", "--channel", default=None, help="channel, e.g. vcan0 (none with slcan-pty)")
     add_bus_options(p)
     p.add_argument("--pty-link", type=Path, default=None,
                    help="slcan-pty: also make a symlink to the pty at this path (removed on exit)")
@@ -55,13 +53,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def node_main(argv: list[str]) -> int:
-    """Run the drive node until SIGINT/SIGTERM (or --duration); returns the exit status."""
+    """Run the drive node until SIGINT/SIGTERM/SIGHUP (or --duration); returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.time_scale > 0:
-        parser.error(f"--time-scale must be > 0, got {args.time_scale}")
+        parser.error(f"argument --time-scale: must be > 0, got {args.time_scale}")
     if args.no_bench and args.pacing == "lockstep":
         parser.error("--no-bench needs --pacing realtime: lockstep time advances only on the bench's BenchSync")
+    from firmware_sim.can_node.bus_options import open_bus
+    from firmware_sim.can_node.node import DriveNode, NodeCfg
+    from firmware_sim.can_node.pacing import PacingCfg, serve
+    from firmware_sim.config import DriveCfg
+    from firmware_sim.drive import Drive
+    from firmware_sim.errors import ConfigError
+    from firmware_sim.slcan import BITRATES, PTY_LINE_PREFIX, open_adapter_bus
+
     try:
         cfg = replace(DriveCfg(), **dict(args.settings))
         node_cfg = NodeCfg(node_id=args.node_id, watchdog_timeout_s=args.watchdog_ms / 1e3, bench=not args.no_bench)
@@ -81,8 +87,14 @@ def node_main(argv: list[str]) -> int:
             parser.error("--channel is required (and --pty-link, --pty-line-rate are only for --interface slcan-pty)")
         bus = open_bus(args.interface, args.channel, args.bitrate, args.bus_option)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     if args.duration is not None:
         timer = threading.Timer(args.duration, stop.set)
         timer.daemon = True  # a signal must still end the process before the duration is up
