@@ -48,6 +48,9 @@ _FIELDS = {
     "SpeedSetpoint": ("SpeedRef",),
 }
 _SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L")
+LOG_SERIES_KEYS = _SERIES_KEYS
+"""Columns rebuilt from a log: the simulator's series less the load observer's estimate ``T_L_hat``,
+which the drive does not send."""
 
 
 class ScenarioMismatchError(HostError):

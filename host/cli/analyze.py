@@ -51,13 +51,13 @@ def _read_meta(log: Path) -> dict:
 
 
 def _do_analyze(args: argparse.Namespace) -> int:
+    from host.analysis.canlog import LOG_SERIES_KEYS as SERIES_KEYS
     from host.analysis.canlog import ScenarioMismatchError, analyze_log
     from host.plot import plot_runs
     from host.report_text import metrics_table
     from host.scenario import load_scenario
     from host.scenario_library import find_scenario
     from host.series_io import NpzSeriesWriter, PlotEnvelope
-    from host.simulate import SERIES_KEYS
     from host.supervisor import scenario_digest
 
     if args.node_id is not None and not 1 <= args.node_id <= 31:
