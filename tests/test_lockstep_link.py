@@ -4,6 +4,7 @@ python-can's virtual bus, the path ``pmsm-host run`` took before; both ends are 
 from __future__ import annotations
 
 import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -93,8 +94,21 @@ def test_both_ends_are_python_can_buses_and_every_frame_passes_send_and_recv():
         got.append(codec.decode(msg, e2e=False).name)
     assert got[-1] == "BenchSyncDone" and got.count("TelemetrySpeed") == 10
     assert node.drive_time_us == 10_000
-    with can.Notifier(link.host, []) as _:  # a Notifier can read the host end like any bus
-        pass
+    t0 = time.perf_counter()
+    assert link.host.recv(timeout=0.2) is None  # waits its timeout, as any bus
+    assert 0.15 < time.perf_counter() - t0 < 2.0
+    reader = can.BufferedReader()
+    notifier = can.Notifier(link.host, [reader], timeout=0.05)  # another thread reads the host end
+    try:
+        link.host.send(codec.encode("BenchSync", Ticks=10, Sequence=9))
+        names = []
+        while (msg := reader.get_message(timeout=2.0)) is not None:
+            names.append(codec.decode(msg, e2e=False).name)
+            if names[-1] == "BenchSyncDone":
+                break
+        assert names[-1] == "BenchSyncDone" and "TelemetrySpeed" in names
+    finally:
+        notifier.stop()
     link.shutdown()
     with pytest.raises(can.CanOperationError):
         link.host.send(codec.encode("BenchSync", Ticks=10, Sequence=8))

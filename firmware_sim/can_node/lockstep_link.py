@@ -20,6 +20,7 @@ the drive stops with it). Drive time advances only by the host's SYNCs, as in an
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -37,6 +38,8 @@ class _End(can.BusABC):
         self._link = link
         self.channel_info = f"lockstep link {link.channel} ({name} end)"
         self.inbox: deque[can.Message] = deque()
+        self._arrived = threading.Condition()
+        self._waiting = 0
         self._open = True
 
     def _check_open(self) -> None:
@@ -44,9 +47,37 @@ class _End(can.BusABC):
             raise can.CanOperationError("Cannot operate on a closed bus")
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        # nothing can arrive while this thread waits: the other end only sends when this thread calls it
         self._check_open()
         return (self.inbox.popleft() if self.inbox else None), False
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next waiting frame that passes the filters. The other end sends only when some thread
+        calls it, so the thread that steps the drive finds its answers waiting; another thread (a
+        ``can.Notifier``) waits up to ``timeout`` for a frame, as on any bus."""
+        self._check_open()
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            while self.inbox:
+                msg = self.inbox.popleft()
+                if self._matches_filters(msg):
+                    return msg
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return None
+            with self._arrived:
+                self._waiting += 1
+                try:
+                    self._arrived.wait_for(lambda: self.inbox or not self._open, left)
+                finally:
+                    self._waiting -= 1
+            self._check_open()
+
+    def _deliver(self, msg: can.Message) -> None:
+        """Queue a frame from the other end and wake a waiting reader."""
+        self.inbox.append(msg)
+        if self._waiting:
+            with self._arrived:
+                self._arrived.notify_all()
 
     def _hand_over(self, msg: can.Message) -> can.Message:
         msg.timestamp = time.time()
@@ -57,6 +88,8 @@ class _End(can.BusABC):
     def shutdown(self) -> None:
         super().shutdown()
         self._open = False
+        with self._arrived:
+            self._arrived.notify_all()
 
 
 class _HostEnd(_End):
@@ -72,7 +105,7 @@ class _DriveEnd(_End):
         self._check_open()
         host = self._link.host
         if host._open:
-            host.inbox.append(self._hand_over(msg))
+            host._deliver(self._hand_over(msg))
 
 
 class LockstepLink:
