@@ -109,10 +109,12 @@ def test_signal_by_signal_with_tolerances(logs, capsys):
 
 
 def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
-    # drop the first 5 frames: no longer lockstep-aligned, so auto picks signals
+    # drop the frames at the first time stamp (the session's bring-up and E2E priming frames) and 5 more:
+    # the time origin moves, no longer lockstep-aligned, so auto picks signals
     lines = logs["a"].read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.split()[0] != lines[0].split()[0])
     shifted = tmp_path / "shifted.log"
-    shifted.write_text("\n".join(lines[5:]) + "\n")
+    shifted.write_text("\n".join(lines[first + 5:]) + "\n")
     result = compare_logs(logs["a"], shifted, CompareOptions(signals=("Heartbeat.State",)))
     assert result.mode == "signals"
     assert main(["compare", str(logs["a"]), str(shifted), "--mode", "frames"]) == 1
@@ -122,12 +124,16 @@ def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
 def test_an_extra_frame_is_named(logs, tmp_path, capsys):
     # what a wall-clock heartbeat does to a lockstep log: one more frame in the first slice
     lines = logs["a"].read_text().splitlines()
-    stamp = lines[2].split()[0]
+    k = next(i for i, ln in enumerate(lines) if ln.split()[0] != lines[0].split()[0])  # first frame of slice 1
+    stamp = lines[k].split()[0]
     extra = tmp_path / "extra.log"
-    extra.write_text("\n".join([*lines[:2], f"{stamp} virtual0 021#0100140000000000 R", *lines[2:]]) + "\n")
+    extra.write_text("\n".join([*lines[:k], f"{stamp} virtual0 021#0100140000000000 R", *lines[k:]]) + "\n")
     assert main(["compare", str(logs["a"]), str(extra)]) == 1
     out = capsys.readouterr().out
-    assert "(frames): frame 3: A has " in out and "B has Heartbeat@1 (0x021) at t = 0.001000 s" in out
+    same = k  # the drive's own first frame of the slice may be that very heartbeat: then the next one differs
+    while lines[same].split()[2] == "021#0100140000000000":
+        same += 1
+    assert f"(frames): frame {same + 1}: A has " in out and "B has Heartbeat@1 (0x021) at t = 0.001000 s" in out
 
 
 def test_truncated_run_names_the_end(logs, tmp_path, capsys):
