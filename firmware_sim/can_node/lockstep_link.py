@@ -10,6 +10,8 @@ saves over python-can's ``virtual`` bus between two threads:
   receive; a ``BenchSync`` runs its slices before ``send`` returns). The drive's frames wait in the
   host end's queue until the host reads them. The frame order is exactly that of the threaded lockstep
   loop (:func:`~firmware_sim.can_node.pacing.serve`), which also services each frame as it arrives.
+- **Signals wait for the frame.** SIGINT, SIGTERM and SIGHUP are blocked while a host frame is
+  handled (a SYNC's slices run to their answer, as in a drive thread), then raised in the host.
 - **No deep copy.** The ``Message`` object is handed over (``virtual`` deep-copies it for every
   receiver). Both senders build a fresh ``Message`` per frame and never touch it after ``send``; the
   receiving end stamps it as ``virtual`` does (``timestamp`` = wall time, ``channel``, ``is_rx``).
@@ -20,6 +22,7 @@ the drive stops with it). Drive time advances only by the host's SYNCs, as in an
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 from collections import deque
@@ -92,12 +95,27 @@ class _End(can.BusABC):
             self._arrived.notify_all()
 
 
+_DEFERRED_SIGNALS = frozenset(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                              if hasattr(signal, name))
+
+
 class _HostEnd(_End):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_open()
         stepper = self._link.stepper
-        if stepper is not None:
+        if stepper is None:
+            return
+        # A drive in its own thread or process finishes its slices whatever the host's thread is told;
+        # here they run in the host's thread, so a signal waits until the frame (a SYNC: its slices and
+        # answer) has been handled, and is then raised in the host as before.
+        if not hasattr(signal, "pthread_sigmask"):
             stepper.deliver(self._hand_over(msg))
+            return
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED_SIGNALS)
+        try:
+            stepper.deliver(self._hand_over(msg))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class _DriveEnd(_End):
