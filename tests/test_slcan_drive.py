@@ -82,7 +82,7 @@ def run_case2(out: Path, *bus_args: str) -> dict:
     """``pmsm-host run case2_step ... --json`` in this process → its JSON payload."""
     buf, errors = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(errors):
-        rc = host_main(["run", str(CASE2), "--out", str(out), "--json", *bus_args])
+        rc = host_main(["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(out), "--json", *bus_args])
     assert rc == 0, errors.getvalue()[-3000:]
     return json.loads(buf.getvalue().strip().splitlines()[-1])
 
