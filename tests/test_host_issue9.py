@@ -556,7 +556,7 @@ def test_item5_every_listed_controller_against_one_external_drive(tmp_path):
     """Sessions follow each other on one drive: the E2E counters go on, so the drive takes the next
     session's first frames (a fresh codec's counters would jump and the first SYNC be rejected)."""
     sc = _scenario(tmp_path)
-    with EmbeddedDrive(drive_cfg_for(load_scenario(sc))) as drive:
+    with EmbeddedDrive(drive_cfg_for(load_scenario(sc)), on_virtual_channel=True) as drive:
         rc, out, err = _quiet(["run", str(sc), "-i", "virtual", "-c", drive.channel, "--out", str(tmp_path / "o"),
                                "--json"])
     assert rc == 0, err
