@@ -17,14 +17,10 @@ REPO = Path(__file__).resolve().parents[1]
 PYTHON = REPO / ".venv" / "bin" / "python"
 CASE2 = REPO / "scenarios" / "case2_step.toml"
 
-# `pmsm-host run` with the embedded drive's idle heartbeat (firmware_sim/can_node/pacing.py: a heartbeat
-# whenever no frame arrives for 0.1 s of *wall* time, also in lockstep) pushed out to 2 s. On a loaded
-# machine the 0.1 s heartbeat lands in the log at a different place in each run, so two lockstep runs
-# are not the same frames: `compare` says so (test_an_extra_frame_is_named), and that is a finding about
-# the lockstep mode. Here the runs are meant to be identical, so the wall clock is kept out.
-_RUN = ("import functools, sys\n"
-        "import host.embedded as embedded\n"
-        "embedded.PacingCfg = functools.partial(embedded.PacingCfg, idle_heartbeat_s=2.0)\n"
+# `pmsm-host run` as it is: lockstep logs no longer depend on wall time (the embedded drive has no
+# wall-clock idle heartbeat; tests/test_lockstep_determinism.py covers a threaded lockstep node), so two
+# runs of one scenario are the same frames.
+_RUN = ("import sys\n"
         "from host.cli.main import main\n"
         "sys.exit(main(sys.argv[1:]))\n")
 
@@ -113,13 +109,12 @@ def test_signal_by_signal_with_tolerances(logs, capsys):
 
 
 def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
-    # drop the frames of the first time stamp (the host's bring-up frames all carry the drive's time 0)
-    # and 5 more: the time base moves, the logs are no longer lockstep-aligned, so auto picks signals
+    # drop the frames at the first time stamp (the session's bring-up and E2E priming frames) and 5 more:
+    # the time origin moves, no longer lockstep-aligned, so auto picks signals
     lines = logs["a"].read_text().splitlines()
-    first_stamp = lines[0].split()[0]
-    later = next(i for i, line in enumerate(lines) if line.split()[0] != first_stamp)
+    first = next(i for i, ln in enumerate(lines) if ln.split()[0] != lines[0].split()[0])
     shifted = tmp_path / "shifted.log"
-    shifted.write_text("\n".join(lines[later + 5:]) + "\n")
+    shifted.write_text("\n".join(lines[first + 5:]) + "\n")
     result = compare_logs(logs["a"], shifted, CompareOptions(signals=("Heartbeat.State",)))
     assert result.mode == "signals"
     assert main(["compare", str(logs["a"]), str(shifted), "--mode", "frames"]) == 1
@@ -129,13 +124,16 @@ def test_shifted_log_is_compared_by_signals(logs, tmp_path, capsys):
 def test_an_extra_frame_is_named(logs, tmp_path, capsys):
     # what a wall-clock heartbeat does to a lockstep log: one more frame in the first slice
     lines = logs["a"].read_text().splitlines()
-    stamp = lines[2].split()[0]
+    k = next(i for i, ln in enumerate(lines) if ln.split()[0] != lines[0].split()[0])  # first frame of slice 1
+    stamp = lines[k].split()[0]
     extra = tmp_path / "extra.log"
-    extra.write_text("\n".join([*lines[:2], f"{stamp} virtual0 021#0100140000000000 R", *lines[2:]]) + "\n")
+    extra.write_text("\n".join([*lines[:k], f"{stamp} virtual0 021#0100140000000000 R", *lines[k:]]) + "\n")
     assert main(["compare", str(logs["a"]), str(extra)]) == 1
     out = capsys.readouterr().out
-    t_extra = float(stamp.strip("()")) - float(lines[0].split()[0].strip("()"))
-    assert "(frames): frame 3: A has " in out and f"B has Heartbeat@1 (0x021) at t = {t_extra:.6f} s" in out
+    same = k  # the drive's own first frame of the slice may be that very heartbeat: then the next one differs
+    while lines[same].split()[2] == "021#0100140000000000":
+        same += 1
+    assert f"(frames): frame {same + 1}: A has " in out and "B has Heartbeat@1 (0x021) at t = 0.001000 s" in out
 
 
 def test_truncated_run_names_the_end(logs, tmp_path, capsys):

@@ -11,17 +11,23 @@ counted as an ``overrun``. The FIFO is serviced at slice boundaries.
   that is not a whole number of slices) and calls ``face.answer_sync(request)``. Deterministic and as
   fast as the bus allows. If the host falls silent for ``stall_timeout_s`` of wall time while the
   bridge is on, the loop calls ``face.stall(CommandTimeout)``: drive time cannot advance, so the
-  watchdog (which runs on drive time) would never fire otherwise.
+  watchdog (which runs on drive time) would never fire otherwise. Idle heartbeats (``face.send_idle``,
+  every ``idle_heartbeat_s`` of wall time) go out only while no host steps the drive: before the first
+  SYNC and once ``stall_timeout_s`` has passed without one. A stepped drive's frames therefore depend
+  on the host's frames only, not on how fast the machine is: lockstep logs are reproducible.
 - ``realtime``: drive time is locked to the wall clock (scaled by ``time_scale``). Between two slice
   deadlines the loop only moves frames from the bus into the FIFO (cheap: an id filter); at the
   deadline it takes what is already waiting on the bus (at most one FIFO depth), services the FIFO
   (at most its depth of frames) and runs the slice, so a flood can cost frames but never a slice. A
   slice that starts more than half a slice late is counted as late; more than ``resync_slices``
-  behind, the schedule restarts from now instead of bursting to catch up.
+  behind, the schedule restarts from now instead of bursting to catch up. The objects that exist
+  when the loop starts are frozen out of the garbage collector (``gc.freeze``), so a collection
+  inside a slice scans only what slices allocated.
 """
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections import deque
@@ -140,6 +146,27 @@ def run_request(face: Face, request: SyncRequest) -> None:
     face.answer_sync(request)
 
 
+class LockstepStepper:
+    """Lockstep pacing without a thread or a wall clock: the host's frames are handed in one by one
+    (:meth:`deliver`, called in the host's thread by an in-process link such as
+    :class:`~firmware_sim.can_node.lockstep_link.LockstepLink`).
+
+    Each frame goes through the acceptance filter and the receive FIFO and is serviced at once, and a
+    SYNC runs its slices before :meth:`deliver` returns: the same frames in the same order as the
+    threaded loop of :func:`serve`, which services each frame as it arrives too.
+    """
+
+    def __init__(self, face: Face) -> None:
+        self.face = face
+        self._fifo = RxFifo(face)
+
+    def deliver(self, msg: can.Message) -> None:
+        self._fifo.push(msg)
+        request = self._fifo.service()
+        if request is not None:
+            run_request(self.face, request)
+
+
 def _guarded_slice(face: Face) -> None:
     try:
         face.run_slice()
@@ -148,10 +175,16 @@ def _guarded_slice(face: Face) -> None:
 
 
 def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    """Lockstep: drive time advances only by SYNC. Wall time decides two things only: while no host
+    is stepping the drive (before the first SYNC, or ``stall_timeout_s`` after the last one) an idle
+    heartbeat every ``idle_heartbeat_s`` announces the drive; a host silent for ``stall_timeout_s``
+    with the bridge on trips it. While a host steps it, every frame comes from a SYNC or a host frame,
+    so two runs of one host script give the same frames however slow the machine is."""
     core = face.core
     fifo = RxFifo(face)
     last_sync = last_beat = time.monotonic()
     powered = False
+    stepping = False  # a host has sent a SYNC within stall_timeout_s
     while not stop.is_set():
         msg = face.bus.recv(timeout=pacing.idle_heartbeat_s)
         now = time.monotonic()
@@ -164,17 +197,26 @@ def _serve_lockstep(face: Face, pacing: PacingCfg, stop: threading.Event) -> Non
         powered = core.powered
         if request is not None:
             run_request(face, request)
-            last_sync = last_beat = now
+            last_sync = now
+            stepping = True
             continue
-        if now - last_beat >= pacing.idle_heartbeat_s:
-            if core.powered and now - last_sync > pacing.stall_timeout_s:
-                face.stall(layout.FAULT_COMMAND_TIMEOUT)
-            else:
-                face.send_idle()
+        if now - last_sync > pacing.stall_timeout_s:
+            if core.powered:
+                face.stall(layout.FAULT_COMMAND_TIMEOUT)  # announces the fault (heartbeat, emergency)
+                powered = core.powered
+                last_beat = now
+            stepping = False  # the host has gone: announce the drive again
+        if not stepping and now - last_beat >= pacing.idle_heartbeat_s:
+            face.send_idle()
             last_beat = now
 
 
 def _serve_realtime(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
+    # Everything built so far (the drive, compiled kernels, the databases) lives as long as the drive:
+    # moved out of the collector's reach, a collection scans only what slices allocate since, so a
+    # full collection cannot stall a slice for the whole heap's time.
+    gc.collect()
+    gc.freeze()
     core = face.core
     fifo = RxFifo(face)
     period = core.slice_s / pacing.time_scale
