@@ -28,3 +28,4 @@ def test_cansend_candump_script_brings_the_drive_up(vcan_channel, tmp_path):
     finally:
         drive.terminate()
         drive.wait(timeout=10)
+        drive.stderr.close()

@@ -63,6 +63,7 @@ from vcan_support import (
 from firmware_sim.can_node.cia402 import Controlword, State
 from firmware_sim.can_node.database import LOG_FRAME_ID_MASK, Codec
 from firmware_sim.can_node.e2e import next_counter
+from firmware_sim.core import CoreCfg
 from firmware_sim.mcu import layout
 
 pytestmark = [
@@ -795,10 +796,12 @@ def test_watchdog_stops_the_drive_after_its_host_is_killed(realtime_run: Realtim
     assert -1 <= emcy["DriveTimeMs"] - round(t_trip * 1e3) <= 0
     # the watchdog counts drive time, not wall time: the trip took (timeout / time scale) of wall time
     assert wall_feed_to_trip >= 0.9 * (WATCHDOG_MS - 1.0) / 1e3 / WATCHDOG_TIME_SCALE, wall_feed_to_trip
-    # fault reaction: the quick-stop ramp (2000 rad/s^2) to standstill, then the bridge opens
+    # fault reaction (docs/protocol.md): the quick-stop ramp (2000 rad/s^2) with its soft landing to zero,
+    # the standstill dwell (0x0007), then the bridge opens
     ramp_ms = abs(speed_at_feed) / 2000.0 * 1e3
+    landing_ms, dwell_ms = CoreCfg().landing_s * 1e3, CoreCfg().quick_stop_dwell_s * 1e3
     # (+30 ms: "standstill" is a measured |speed| < 1 rad/s, from the encoder, after the ramp's end)
-    assert ramp_ms - 1.0 <= stop_ms <= ramp_ms + 30.0, (stop_ms, ramp_ms)
+    assert ramp_ms + dwell_ms - 1.0 <= stop_ms <= ramp_ms + landing_ms + dwell_ms + 30.0, (stop_ms, ramp_ms)
     assert abs(speed_at_stop) < 1.0
     # the drive kept up with the wall clock over the whole window (realtime pacing)
     mcu = [(f.t, s) for f, n, s in nf if n == "McuStatus"]
