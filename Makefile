@@ -36,7 +36,10 @@ benchmarks: $(STAMP)
 repro: $(STAMP)
 	$(BIN)/pmsm-host repro --out docs/repro
 
-## vcan-test: the integration suite on real vcan0 (inside a qemu VM where the kernel lacks CAN)
+## vcan-test: the integration suite on real vcan0 (inside a qemu VM where the kernel lacks CAN; the VM's
+## emulated CPU runs ~16x slower, so its whole-run timeout is 40 min: PMSM_VM_TIMEOUT overrides it)
+PMSM_VM_TIMEOUT ?= 2400
+export PMSM_VM_TIMEOUT
 vcan-test: $(STAMP)
 	docker/with-vcan.sh $(abspath $(BIN))/python -m pytest -q tests/vcan
 
