@@ -387,6 +387,29 @@ def _cantools_blocks(text: str) -> list[tuple[str, str, dict[str, str]]]:
     return blocks
 
 
+def test_candump_capture_inspects_as_the_host_log(integration: Integration) -> None:
+    """Issue 16: a can-utils log (``candump -L``) and python-can's log of the same run inspect alike.
+
+    The capture is the bus (with real wall-clock stamps, and the drive's frames from before the host
+    started), the host's log what the host saw (stamped with drive time): every message the host logged
+    is in the capture at least as often, E2E is clean in both, and both end in the same drive state.
+    """
+    from host.inspect.inspector import inspect_log
+    from host.inspect.report import to_json
+
+    res = integration.run.result()
+    captured, logged = to_json(inspect_log(res.capture)), to_json(inspect_log(res.vcan_log))
+
+    def counts(report: dict) -> dict[str, int]:
+        return {m["name"]: m["count"] for m in report["messages"] if m["name"]}
+
+    on_bus, in_log = counts(captured), counts(logged)
+    assert in_log and all(on_bus.get(name, 0) >= n for name, n in in_log.items()), (on_bus, in_log)
+    for report in (captured, logged):
+        assert report["e2e"]["judged"] and all(m["verdict"] == "ok" for m in report["e2e"]["messages"])
+    assert captured["timeline"]["final"] == logged["timeline"]["final"]
+
+
 def test_candump_capture_of_the_run_decodes_with_cantools(integration: Integration) -> None:
     res = integration.run.result()
     assert res.capture_rc == 0, "candump did not exit cleanly on SIGINT"
