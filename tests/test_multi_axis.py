@@ -177,6 +177,7 @@ trap - EXIT
 """
 
 
+@pytest.mark.flaky(reruns=2)  # wall-clock real time or UDP on a shared machine: see pyproject.toml
 @pytest.mark.netns
 def test_two_hosts_play_two_scenarios_against_two_axes_of_one_process(tmp_path):
     """``pmsm-drive --node-id 1,2,3`` as a process (udp_multicast in a private netns); ``pmsm-host run

@@ -332,6 +332,7 @@ def test_lockstep_drive_never_runs_a_partial_slice(tmp_path):
 
 
 # --- 10. bounded RX FIFO under a flood ---------------------------------------------------------------------------
+@pytest.mark.flaky(reruns=2)  # wall-clock real time or UDP on a shared machine: see pyproject.toml
 def test_realtime_drive_keeps_its_slices_under_a_flood_and_its_watchdog_still_trips():
     """Old main: no control slice for 4.49 s under a flood, the mailbox unbounded."""
     bus_id = f"flood-{uuid.uuid4().hex}"

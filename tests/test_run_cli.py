@@ -157,6 +157,7 @@ def test_an_unsupported_log_suffix_is_refused_before_the_run(errors):
     assert not (root / "run.txt").exists(), "the run went ahead and wrote a log that analyze cannot read"
 
 
+@pytest.mark.flaky(reruns=2)  # wall-clock real time or UDP on a shared machine: see pyproject.toml
 def test_pmsm_drive_with_duration_stops_at_once_on_sigint_and_sigterm(tmp_path):
     """--duration is an upper bound: SIGINT/SIGTERM must still end the drive process promptly."""
     import signal

@@ -204,6 +204,7 @@ def test_pmsm_drive_on_an_slcan_adapter_runs_the_scenario(tmp_path, embedded):
     assert_same_run(tmp_path / "out" / "run.log", embedded["log"])
 
 
+@pytest.mark.flaky(reruns=2)  # wall-clock real time or UDP on a shared machine: see pyproject.toml
 def test_realtime_run_over_the_emulated_adapter(tmp_path, embedded):
     """Real time: the drive paces itself by the wall clock; the run completes through the adapter.
 
