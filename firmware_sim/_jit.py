@@ -6,15 +6,23 @@ constants inside kernels are written ``F(0.5)`` with ``F = type(x)`` to avoid si
 float64. ``kernel.py_func`` is the same source run by the Python interpreter, which tests use to
 check the compiled code against itself.
 
-Compiled code is cached on disk (next to the sources, else in numba's user cache dir). Where numba
+Compiled code is cached on disk in one folder per version of the firmware's sources,
+``$NUMBA_CACHE_DIR/<digest>`` or else ``~/.cache/pmsm-drive-emu/numba/<digest>`` (``XDG_CACHE_HOME`` is
+honoured), where the digest hashes every ``firmware_sim/**/*.py``: numba's own index only notices a change
+of the file that holds a kernel, not of a kernel it calls in another module, and would otherwise run stale
+compiled code after an update. Folders of other digests are removed when a new one is made. Where numba
 finds no writable place (a read-only install and HOME), kernels compile without a cache, with one
 warning, instead of the import failing.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
 import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 import numba
@@ -27,6 +35,42 @@ _warned: list[str] = []
 
 class NumbaCacheWarning(UserWarning):
     """numba cannot cache compiled kernels here; every process compiles them again (slower start)."""
+
+
+def source_digest(root: Path) -> str:
+    """16 hex digits of SHA-256 over every ``*.py`` below ``root`` (relative path and content, sorted)."""
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_base(environ: dict[str, str] | os._Environ[str] = os.environ) -> Path:
+    """Folder that holds one cache folder per source digest (``NUMBA_CACHE_DIR`` if set)."""
+    if environ.get("NUMBA_CACHE_DIR"):
+        return Path(environ["NUMBA_CACHE_DIR"])
+    xdg = environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "pmsm-drive-emu" / "numba"
+
+
+def _use_versioned_cache() -> None:
+    """Point numba's cache at ``cache_base()/<digest of firmware_sim>``; drop other digests' folders."""
+    base = cache_base()
+    folder = base / source_digest(Path(__file__).resolve().parent)
+    if not folder.is_dir():
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            return  # not writable: numba falls back to its own locators (or jit() warns)
+        for old in base.iterdir():
+            if old != folder and old.is_dir() and len(old.name) == 16:
+                shutil.rmtree(old, ignore_errors=True)
+    numba.config.CACHE_DIR = str(folder)
+
+
+_use_versioned_cache()
 
 
 def jit(fn: _Fn) -> _Fn:

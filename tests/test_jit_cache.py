@@ -46,3 +46,25 @@ def test_no_warning_when_caching_works():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _jit.jit(lambda x: x)
+
+
+def test_the_cache_folder_follows_every_firmware_source(tmp_path):
+    """A change in any module (a callee too, which numba's own index misses) gives a new cache folder."""
+    (tmp_path / "control").mkdir()
+    (tmp_path / "tick.py").write_text("def tick(x):\n    return gain(x)\n")
+    (tmp_path / "control" / "gain.py").write_text("def gain(x):\n    return 2.0 * x\n")
+    before = _jit.source_digest(tmp_path)
+    assert _jit.source_digest(tmp_path) == before and len(before) == 16
+    (tmp_path / "control" / "gain.py").write_text("def gain(x):\n    return 3.0 * x\n")
+    assert _jit.source_digest(tmp_path) != before
+
+
+def test_numba_caches_in_the_folder_of_this_source_version():
+    folder = Path(_jit.numba.config.CACHE_DIR)
+    assert folder.parent == _jit.cache_base()
+    assert folder.name == _jit.source_digest(REPO / "firmware_sim")
+
+
+def test_the_cache_base_honours_numba_cache_dir_and_xdg(tmp_path):
+    assert _jit.cache_base({"NUMBA_CACHE_DIR": str(tmp_path)}) == tmp_path
+    assert _jit.cache_base({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "pmsm-drive-emu" / "numba"
