@@ -10,8 +10,8 @@ Compiled code is cached on disk in one folder per version of the firmware's sour
 ``$NUMBA_CACHE_DIR/<digest>`` or else ``~/.cache/pmsm-drive-emu/numba/<digest>`` (``XDG_CACHE_HOME`` is
 honoured), where the digest hashes every ``firmware_sim/**/*.py``: numba's own index only notices a change
 of the file that holds a kernel, not of a kernel it calls in another module, and would otherwise run stale
-compiled code after an update. Folders of other digests are removed when a new one is made. Where numba
-finds no writable place (a read-only install and HOME), kernels compile without a cache, with one
+compiled code after an update. Folders of other digests unused for a week are removed when a new one is
+made. Where numba finds no writable place (a read-only install and HOME), kernels compile without a cache, with one
 warning, instead of the import failing.
 """
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +32,8 @@ _Fn = TypeVar("_Fn", bound=Callable[..., object])
 
 _OPTIONS = {"error_model": "numpy", "fastmath": False}
 _warned: list[str] = []
+_KEEP_OTHER_VERSIONS_S = 7 * 86400.0
+"""Cache folders of other source versions are removed once unused for this long (s)."""
 
 
 class NumbaCacheWarning(UserWarning):
@@ -64,8 +67,9 @@ def _use_versioned_cache() -> None:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError:
             return  # not writable: numba falls back to its own locators (or jit() warns)
+        stale = time.time() - _KEEP_OTHER_VERSIONS_S  # another checkout may be using a recent one right now
         for old in base.iterdir():
-            if old != folder and old.is_dir() and len(old.name) == 16:
+            if old != folder and old.is_dir() and len(old.name) == 16 and old.stat().st_mtime < stale:
                 shutil.rmtree(old, ignore_errors=True)
     numba.config.CACHE_DIR = str(folder)
 
