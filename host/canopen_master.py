@@ -43,7 +43,7 @@ from firmware_sim.core import CoreCfg, State
 from firmware_sim.drive import Drive
 from host.errors import HostError
 from host.scenario import Scenario
-from host.supervisor import plan_profile
+from host.supervisor import open_frame_log, plan_profile
 
 TELEMETRY_TPDOS: tuple[tuple[tuple[int, str], ...], ...] = (
     ((0x6041, "statusword"), (0x606C, "omega_meas"), (0x2021, "i_q")),
@@ -109,12 +109,7 @@ class CanopenMaster:
         self.cfg = cfg
         self.bus = bus
         self.log_path = Path(log_path)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        kwargs = {"channel": log_channel} if self.log_path.suffix.lower() == ".log" else {}
-        try:
-            self._writer = can.Logger(str(self.log_path), **kwargs)
-        except ValueError as exc:
-            raise HostError(f"cannot log to {self.log_path}: {exc}") from None
+        self._writer = open_frame_log(self.log_path, log_channel)
         self._channel = log_channel
         self._lock = threading.Lock()
         self.epoch = float(int(time.time()))

@@ -127,6 +127,19 @@ def check_log_suffix(path: Path) -> None:
                         f"{', '.join(LOG_SUFFIXES)}")
 
 
+def open_frame_log(log_path: Path, channel: str) -> can.Logger:
+    """python-can's writer for ``log_path`` (format by suffix; candump lines name ``channel``), its folder made.
+
+    Raises HostError when python-can cannot write there.
+    """
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    kwargs = {"channel": channel} if log_path.suffix.lower() == ".log" else {}
+    try:
+        return can.Logger(str(log_path), **kwargs)
+    except ValueError as exc:
+        raise HostError(f"cannot log to {log_path}: {exc}") from None
+
+
 def meta_path(log_path: Path) -> Path:
     """Sidecar file with the run's metadata, next to the log."""
     return log_path.with_name(log_path.name + ".meta.json")
@@ -160,12 +173,7 @@ class Supervisor:
         self.codec = codec or Codec(self.cfg.node_id)
         self.log_path = Path(log_path)
         check_log_suffix(self.log_path)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        kwargs = {"channel": log_channel} if self.log_path.suffix.lower() == ".log" else {}
-        try:
-            self._writer = can.Logger(str(self.log_path), **kwargs)
-        except ValueError as exc:
-            raise HostError(f"cannot log to {self.log_path}: {exc}") from None
+        self._writer = open_frame_log(self.log_path, log_channel)
         self._log_channel = log_channel
         self._own = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                      if "Host" in m.senders}
