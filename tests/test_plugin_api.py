@@ -60,3 +60,12 @@ def test_api_reference_covers_every_public_name():
     for package in PACKAGES:
         for name in importlib.import_module(package).__all__:
             assert f"`{package}.{name}" in text, f"{package}.{name} missing from docs/api.md"
+
+
+def test_host_help_does_not_compile_the_drive():
+    """``pmsm-host --help`` builds every subcommand's parser; none of them may import numba or matplotlib
+    (issue 12 target 4: start-up <= 0.3 s)."""
+    code = ("import sys\nfrom host.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('numba', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert out.stdout.strip().splitlines()[-1] == "[]"

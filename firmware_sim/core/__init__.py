@@ -58,23 +58,37 @@ Pacing is face-agnostic (:mod:`firmware_sim.can_node.pacing`): a face's ``receiv
 SYNC 0x080) and the pacing loop runs the slices and calls the face's ``answer_sync``.
 """
 
-from firmware_sim.core.bench import Bench
+from typing import TYPE_CHECKING
+
+from firmware_sim._lazy import lazy_exports
 from firmware_sim.core.cia402 import POWERED, STATUSWORD, Controlword, State, is_safer_command, next_state, statusword
 from firmware_sim.core.counters import ERROR_CLASSES, INFO_CLASSES, Counters
-from firmware_sim.core.drive_core import (
-    RX_FIFO_DEPTH,
-    CoreCfg,
-    DriveCore,
-    Emergency,
-    Event,
-    LimitChanged,
-    StateChanged,
-    Telemetry,
-)
 from firmware_sim.core.faults import FAULT_INTERNAL_ERROR, FAULT_NAMES, FAULTS, emergency_fields
 from firmware_sim.core.params import PARAMETERS, Access, ParamError, ParamSpec, ParamStatus, SdoAbort
 from firmware_sim.core.reference import ReferenceGenerator
 from firmware_sim.core.watchdog import FEEDS, Watchdog
+
+if TYPE_CHECKING:
+    from firmware_sim.core.bench import Bench
+    from firmware_sim.core.drive_core import (
+        RX_FIFO_DEPTH,
+        CoreCfg,
+        DriveCore,
+        Emergency,
+        Event,
+        LimitChanged,
+        StateChanged,
+        Telemetry,
+    )
+
+_LAZY = {"Bench": "firmware_sim.core.bench",
+         **dict.fromkeys(("RX_FIFO_DEPTH", "CoreCfg", "DriveCore", "Emergency", "Event", "LimitChanged",
+                          "StateChanged", "Telemetry"), "firmware_sim.core.drive_core")}
+"""Names whose modules import the compiled drive (numba, ~0.2 s): loaded on first use, so that a tool
+that needs only the fault table or the parameter list (``pmsm-host --help``, the sweep's row writer)
+starts without the compiler."""
+
+__getattr__ = lazy_exports(__name__, _LAZY)
 
 __all__ = [
     "ERROR_CLASSES", "FAULTS", "FAULT_INTERNAL_ERROR", "FAULT_NAMES", "FEEDS", "INFO_CLASSES", "PARAMETERS",
