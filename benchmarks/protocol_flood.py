@@ -19,10 +19,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from firmware_sim.testing import netns
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = REPO / ".venv" / "bin"
@@ -91,12 +92,7 @@ print(json.dumps({"drive_per_wall": (window[-1][1] - window[0][1]) / (window[-1]
                   "states_after": sorted(set(seen["states"][len(states_fed):]))}))
 """
 
-SCRIPT = r"""
-set -u
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+SCRIPT = netns.PROLOGUE + r"""
 timeout -s TERM 120 "$BIN/pmsm-drive" --interface udp_multicast --channel "$GROUP" --pacing realtime --no-bench \
     2> "$WORK/drive.err" &
 DRIVE=$!
@@ -115,13 +111,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rate", type=float, default=1_000_000 / 135, help="flood frames per second")
     args = parser.parse_args()
-    argv = ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "WORK": tmp, "FLOOD": FLOOD, "HOST": HOST,
                "RATE": f"{args.rate:.0f}"}
-        proc = subprocess.run([*argv, "bash", "-c", SCRIPT], env=env, cwd=tmp, capture_output=True, text=True,
-                              timeout=240)
+        proc = netns.run_script(SCRIPT, env, work, 240)
         if proc.returncode != 0 or (work / "host.rc").read_text().strip() != "0":
             print(f"failed ({proc.returncode}): {proc.stderr}{(work / 'host.err').read_text()}", file=sys.stderr)
             return 1

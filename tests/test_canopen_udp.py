@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from firmware_sim.testing import netns
 
 pytestmark = pytest.mark.netns
 
@@ -22,12 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 BIN = REPO / ".venv" / "bin"
 GROUP = "239.74.163.3"
 
-SCRIPT = r"""
-set -u
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+SCRIPT = netns.PROLOGUE + r"""
 timeout -s TERM 120 "$BIN/pmsm-drive" --protocol canopen --interface udp_multicast --channel "$GROUP" \
     --node-id 7 --pacing realtime 2> "$WORK/drive.err" &
 DRIVE=$!
@@ -40,12 +36,7 @@ kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
 """
 
 
-LOCKSTEP_SCRIPT = r"""
-set -u
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+LOCKSTEP_SCRIPT = netns.PROLOGUE + r"""
 timeout -s TERM 240 "$BIN/pmsm-drive" --protocol canopen --interface udp_multicast --channel "$GROUP" \
     --pacing lockstep 2> "$WORK/drive.err" &
 DRIVE=$!
@@ -58,21 +49,16 @@ kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
 """
 
 
-def _netns_or_skip() -> list[str]:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("unshare (util-linux) or ip (iproute2) is not installed")
-    argv = ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
-    probe = subprocess.run([*argv, "sh", "-c", "ip link set lo up && ip link set lo multicast on && "
-                            "ip route add 224.0.0.0/4 dev lo"], capture_output=True, text=True, timeout=30)
-    if probe.returncode != 0:
-        pytest.skip(f"{' '.join(argv)} is not permitted here: {probe.stderr.strip() or probe.returncode}")
-    return argv
+def _netns_or_skip() -> None:
+    reason = netns.unavailable()
+    if reason is not None:
+        pytest.skip(reason)
 
 
 def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
-    argv = _netns_or_skip()
+    _netns_or_skip()
     env = {**os.environ, "BIN": str(BIN), "REPO": str(REPO), "GROUP": GROUP, "WORK": str(tmp_path)}
-    subprocess.run([*argv, "bash", "-c", SCRIPT], env=env, cwd=tmp_path, timeout=300, check=False)
+    netns.run_script(SCRIPT, env, tmp_path, 300)
     client_err = (tmp_path / "client.err").read_text() if (tmp_path / "client.err").exists() else ""
     assert (tmp_path / "client.rc").read_text().strip() == "0", client_err
     seen = json.loads((tmp_path / "client.out").read_text())
@@ -89,10 +75,10 @@ def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
 
 
 def test_lockstep_run_over_udp_multicast_gives_the_embedded_metrics(tmp_path):
-    argv = _netns_or_skip()
+    _netns_or_skip()
     scenario = REPO / "scenarios" / "case2_step.toml"
     env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "WORK": str(tmp_path), "SCENARIO": str(scenario)}
-    subprocess.run([*argv, "bash", "-c", LOCKSTEP_SCRIPT], env=env, cwd=tmp_path, timeout=600, check=False)
+    netns.run_script(LOCKSTEP_SCRIPT, env, tmp_path, 600)
     assert (tmp_path / "host.rc").read_text().strip() == "0", (tmp_path / "host.err").read_text()
     udp = json.loads((tmp_path / "host.out").read_text().strip().splitlines()[-1])["metrics"]
     embedded = subprocess.run([str(BIN / "pmsm-host"), "run", str(scenario), "--protocol", "canopen", "--controller",

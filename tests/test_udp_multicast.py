@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import signal
 import subprocess
 from pathlib import Path
 
@@ -24,6 +22,7 @@ import can
 import pytest
 
 from firmware_sim.can_node.database import Codec
+from firmware_sim.testing import netns
 
 pytestmark = pytest.mark.netns
 
@@ -32,13 +31,7 @@ BIN = REPO / ".venv" / "bin"
 CASE2 = REPO / "scenarios" / "case2_step.toml"
 GROUP = "239.74.163.2"
 
-NETNS_SETUP = r"""
-set -u
-ip link set lo up
-ip link set lo multicast on
-ip route add 224.0.0.0/4 dev lo
-# go on only in the private namespace asked for: nothing but lo
-if ip -o link show | grep -qv ': lo:'; then echo "not a private network namespace" >&2; exit 97; fi
+NETNS_SETUP = netns.PROLOGUE + r"""
 PIDS=""
 trap 'for p in $PIDS; do kill -TERM "$p" 2>/dev/null; done' EXIT
 
@@ -98,21 +91,10 @@ stop_drive "$WORK/drive2.rc"
 """
 
 
-def _unshare_argv() -> list[str]:
-    return ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
-
-
-def _netns_or_skip() -> list[str]:
-    if shutil.which("unshare") is None:
-        pytest.skip("unshare (util-linux) is not installed")
-    if shutil.which("ip") is None:
-        pytest.skip("ip (iproute2) is not installed")
-    argv = _unshare_argv()
-    probe = subprocess.run([*argv, "sh", "-c", "ip link set lo up && ip link set lo multicast on && "
-                            "ip route add 224.0.0.0/4 dev lo"], capture_output=True, text=True, timeout=30)
-    if probe.returncode != 0:
-        pytest.skip(f"{' '.join(argv)} is not permitted here: {probe.stderr.strip() or probe.returncode}")
-    return argv
+def _netns_or_skip() -> None:
+    reason = netns.unavailable()
+    if reason is not None:
+        pytest.skip(reason)
 
 
 def _deterministic(path: Path) -> list[tuple]:
@@ -140,16 +122,12 @@ def _analyze(log: Path, t0: float) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _in_netns(argv: list[str], script: str, env: dict, cwd: Path, timeout: float = 300) -> None:
-    proc = subprocess.Popen([*argv, "bash", "-c", script], env=env, cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+def _in_netns(script: str, env: dict, cwd: Path, timeout: float = 300) -> None:
     try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGTERM)  # the session this test started, and only that
-        out, err = proc.communicate()
-        raise AssertionError(f"network-namespace script timed out: {out}\n{err}") from None
-    assert proc.returncode == 0, f"network-namespace script failed ({proc.returncode}): {out}\n{err}"
+        proc = netns.run_script(script, env, cwd, timeout)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"network-namespace script timed out: {exc.stdout}\n{exc.stderr}") from None
+    assert proc.returncode == 0, f"network-namespace script failed ({proc.returncode}): {proc.stdout}\n{proc.stderr}"
 
 
 def _by_slice(path: Path, rx_only: bool) -> dict[int, list[tuple]]:
@@ -178,7 +156,7 @@ def _by_slice(path: Path, rx_only: bool) -> dict[int, list[tuple]]:
 
 
 def test_drive_and_host_processes_over_udp_multicast(tmp_path):
-    argv = _netns_or_skip()
+    _netns_or_skip()
     env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "SCENARIO": str(CASE2), "WORK": str(tmp_path),
            "LOGGER": LOGGER}
     # the embedded run to compare with (virtual bus, in this namespace) while the processes run in theirs
@@ -186,7 +164,7 @@ def test_drive_and_host_processes_over_udp_multicast(tmp_path):
                                  "--out", str(tmp_path / "emb")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _in_netns(argv, RUN_SCRIPT, env, tmp_path)
+        _in_netns(RUN_SCRIPT, env, tmp_path)
     finally:
         emb_out, emb_err = embedded.communicate(timeout=300)
     assert embedded.returncode == 0, emb_err
@@ -234,7 +212,7 @@ def test_drive_and_host_processes_over_udp_multicast(tmp_path):
             break
         writer.on_message_received(m)
     writer.stop()
-    _in_netns(argv, REPLAY_SCRIPT, env, tmp_path)
+    _in_netns(REPLAY_SCRIPT, env, tmp_path)
     assert (tmp_path / "player.rc").read_text().strip() == "0", (tmp_path / "player.err").read_text()
     # 130: timeout(1) hands on the SIGINT and reports it; the logger itself closed its file (checked below)
     assert (tmp_path / "logger.rc").read_text().strip() in ("0", "130"), (tmp_path / "logger.err").read_text()
