@@ -193,3 +193,14 @@ def node_rig() -> Iterator[Callable[..., Rig]]:
     yield make
     for rig in rigs:
         rig.close()
+
+
+@pytest.fixture
+def private_netns() -> None:
+    """Skip (with the reason) where no private network namespace for udp_multicast can be made
+    (firmware_sim.testing.netns); tests that open udp_multicast run their scripts in one."""
+    from firmware_sim.testing import netns
+
+    reason = netns.unavailable()
+    if reason is not None:
+        pytest.skip(reason)

@@ -49,14 +49,7 @@ kill -TERM $DRIVE; wait $DRIVE; echo $? > "$WORK/drive.rc"
 """
 
 
-def _netns_or_skip() -> None:
-    reason = netns.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-
-
-def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
-    _netns_or_skip()
+def test_canopen_client_process_brings_up_the_drive_process(private_netns, tmp_path):
     env = {**os.environ, "BIN": str(BIN), "REPO": str(REPO), "GROUP": GROUP, "WORK": str(tmp_path)}
     netns.run_script(SCRIPT, env, tmp_path, 300)
     client_err = (tmp_path / "client.err").read_text() if (tmp_path / "client.err").exists() else ""
@@ -74,8 +67,7 @@ def test_canopen_client_process_brings_up_the_drive_process(tmp_path):
     assert "Traceback" not in (tmp_path / "drive.err").read_text()
 
 
-def test_lockstep_run_over_udp_multicast_gives_the_embedded_metrics(tmp_path):
-    _netns_or_skip()
+def test_lockstep_run_over_udp_multicast_gives_the_embedded_metrics(private_netns, tmp_path):
     scenario = REPO / "scenarios" / "case2_step.toml"
     env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "WORK": str(tmp_path), "SCENARIO": str(scenario)}
     netns.run_script(LOCKSTEP_SCRIPT, env, tmp_path, 600)

@@ -13,14 +13,7 @@ from firmware_sim.testing import netns
 pytestmark = pytest.mark.netns
 
 
-@pytest.fixture
-def usable() -> None:
-    reason = netns.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-
-
-def test_prologue_routes_multicast_to_lo_only(usable, tmp_path):
+def test_prologue_routes_multicast_to_lo_only(private_netns, tmp_path):
     proc = netns.run_script(netns.PROLOGUE + "ip -o link show lo; ip route show table all type multicast; "
                             "ip route show 224.0.0.0/4", os.environ, tmp_path, 30)
     assert proc.returncode == 0, proc.stderr
@@ -28,7 +21,7 @@ def test_prologue_routes_multicast_to_lo_only(usable, tmp_path):
     assert "224.0.0.0/4 dev lo" in proc.stdout
 
 
-def test_prologue_refuses_a_namespace_with_another_link(usable, tmp_path):
+def test_prologue_refuses_a_namespace_with_another_link(private_netns, tmp_path):
     script = "ip link add pmsmtest0 type veth peer name pmsmtest1 || exit 3\n" + netns.PROLOGUE + "echo went on"
     proc = netns.run_script(script, os.environ, tmp_path, 30)
     if proc.returncode == 3:
@@ -37,7 +30,7 @@ def test_prologue_refuses_a_namespace_with_another_link(usable, tmp_path):
     assert "not a private network namespace" in proc.stderr and "went on" not in proc.stdout
 
 
-def test_a_script_that_outlives_its_timeout_is_killed_with_its_children(usable, tmp_path):
+def test_a_script_that_outlives_its_timeout_is_killed_with_its_children(private_netns, tmp_path):
     marker = tmp_path / "child.pid"
     with pytest.raises(subprocess.TimeoutExpired):
         netns.run_script(f"sleep 60 & echo $! > {marker}; wait", os.environ, tmp_path, 1.0)

@@ -7,12 +7,13 @@ udp_multicast only inside a private network namespace (``unshare -n``, ``-rn`` w
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from firmware_sim.testing import netns
 
 pytestmark = pytest.mark.netns
 
@@ -45,26 +46,12 @@ def test_process_drive(pmsm_drive):
     assert abs(truth.speed - 50.0) < 3.0 and abs(truth.load - 0.5) < 1e-3
     assert truth.speed == os.environ.get("WANT_FAIL", truth.speed)
 '''
-SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && "
-
-
-def _unshare() -> list[str]:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("unshare (util-linux) or ip (iproute2) is not installed")
-    argv = ["unshare", "-n"] if os.geteuid() == 0 else ["unshare", "-rn"]
-    probe = subprocess.run([*argv, "sh", "-c", SETUP + "true"], capture_output=True, text=True, timeout=30)
-    if probe.returncode != 0:
-        pytest.skip(f"{' '.join(argv)} is not permitted here: {probe.stderr.strip() or probe.returncode}")
-    return argv
-
-
 def _inner(tmp_path: Path, fail: bool) -> subprocess.CompletedProcess:
     (tmp_path / "test_user.py").write_text(USER_TEST)
     env = {k: v for k, v in os.environ.items() if k != "WANT_FAIL"} | ({"WANT_FAIL": "fail"} if fail else {})
-    cmd = (f"{SETUP}exec {sys.executable} -m pytest -q -p no:cacheprovider test_user.py "
+    cmd = (f"{netns.PROLOGUE}exec {sys.executable} -m pytest -q -p no:cacheprovider test_user.py "
            f"--pmsm-interface udp_multicast --pmsm-channel {GROUP}")
-    return subprocess.run([*_unshare(), "sh", "-c", cmd], cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=300)
+    return netns.run_script(cmd, env, tmp_path, 300)
 
 
 def _process_gone(tmp_path: Path) -> bool:
@@ -76,14 +63,14 @@ def _process_gone(tmp_path: Path) -> bool:
     return False
 
 
-def test_drive_processes_pass(tmp_path):
+def test_drive_processes_pass(private_netns, tmp_path):
     proc = _inner(tmp_path, fail=False)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert "1 passed" in proc.stdout
     assert _process_gone(tmp_path)
 
 
-def test_drive_processes_fail_with_the_frame_tail_and_are_stopped(tmp_path):
+def test_drive_processes_fail_with_the_frame_tail_and_are_stopped(private_netns, tmp_path):
     proc = _inner(tmp_path, fail=True)
     assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-2000:]
     out = proc.stdout

@@ -91,12 +91,6 @@ stop_drive "$WORK/drive2.rc"
 """
 
 
-def _netns_or_skip() -> None:
-    reason = netns.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-
-
 def _deterministic(path: Path) -> list[tuple]:
     """Frames a lockstep run repeats exactly (not McuStatus's wall-clock load, not the idle heartbeats)."""
     codec = Codec(1)
@@ -155,8 +149,7 @@ def _by_slice(path: Path, rx_only: bool) -> dict[int, list[tuple]]:
     return out
 
 
-def test_drive_and_host_processes_over_udp_multicast(tmp_path):
-    _netns_or_skip()
+def test_drive_and_host_processes_over_udp_multicast(private_netns, tmp_path):
     env = {**os.environ, "BIN": str(BIN), "GROUP": GROUP, "SCENARIO": str(CASE2), "WORK": str(tmp_path),
            "LOGGER": LOGGER}
     # the embedded run to compare with (virtual bus, in this namespace) while the processes run in theirs
