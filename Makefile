@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench benchmarks repro vcan-test container-test clean
+.PHONY: demo test lint bench benchmarks repro vcan-test vcan-figures container-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,13 @@ PMSM_VM_TIMEOUT ?= 2400
 export PMSM_VM_TIMEOUT
 vcan-test: $(STAMP)
 	docker/with-vcan.sh $(abspath $(BIN))/python -m pytest -q tests/vcan
+
+## vcan-figures: real-time figures of drive and host as two processes on vcan0 (benchmarks/can_figures.py
+## --transport socketcan) in the same VM; printed, not checked (the VM runs code ~16x slower than the host)
+RT_SECONDS ?= 30
+vcan-figures: $(STAMP)
+	docker/with-vcan.sh $(abspath $(BIN))/python benchmarks/can_figures.py --transport socketcan --channel vcan0 \
+		--seconds $(RT_SECONDS) --changes 200 --memory-minutes 0 --ready-timeout 900 --watchdog-ms 5000
 
 ## container-test: build docker/Dockerfile with podman and check the image (docker/README.md, section 5; root)
 container-test: $(STAMP)

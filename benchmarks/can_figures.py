@@ -1,6 +1,7 @@
 """Figures of the drive on a CAN bus, in real time: slice load, command latency, memory.
 
-    python benchmarks/can_figures.py [--seconds 60] [--memory-minutes 10] [--transport thread|udp-netns] [--json]
+    python benchmarks/can_figures.py [--seconds 60] [--memory-minutes 10] [--transport thread|udp-netns|socketcan]
+        [--channel vcan0] [--json]
 
 One session per call: the drive node starts (in a thread, or as a second process), a host
 ``Supervisor`` in real-time pacing brings it to operation enabled and logs every frame to a candump
@@ -27,6 +28,8 @@ Transports:
   console script runs) with ``DriveNode.run_slice`` wrapped by the timer below; ``--plain-drive``
   starts ``.venv/bin/pmsm-drive`` itself instead (then the slice figures are the node's own
   ``McuStatus`` ones, which time the ticks only).
+- ``socketcan``: the same two processes on a SocketCAN interface (``--channel``, default ``vcan0``),
+  no namespace: for the qemu VM lane, ``make vcan-figures``, where the kernel has vcan.
 
 Progress goes to stderr every 10 s. This is a measuring script, not a test: it asserts nothing.
 """
@@ -440,18 +443,19 @@ class ThreadDrive:
 
 
 class ProcessDrive:
-    """The drive as a second process on udp_multicast (inside the private network namespace)."""
+    """The drive as a second process: on udp_multicast (inside the private network namespace) or on a
+    SocketCAN interface."""
 
-    kind = "udp-netns"
-
-    def __init__(self, tmp: Path, max_wall_s: float, plain: bool) -> None:
+    def __init__(self, tmp: Path, max_wall_s: float, plain: bool, interface: str = "udp_multicast",
+                 channel: str = UDP_GROUP, watchdog_ms: float = 100.0) -> None:
         import can
 
-        self.host_bus = can.Bus(interface="udp_multicast", channel=UDP_GROUP)
+        self.kind = "udp-netns" if interface == "udp_multicast" else interface
+        self.host_bus = can.Bus(interface=interface, channel=channel)
         self.stats_path = tmp / "drive_stats.json"
         self.stderr_path = tmp / "drive_stderr.txt"
-        node_args = ["--interface", "udp_multicast", "--channel", UDP_GROUP, "--pacing", "realtime",
-                     "--duration", f"{max_wall_s:.0f}"]
+        node_args = ["--interface", interface, "--channel", channel, "--pacing", "realtime",
+                     "--duration", f"{max_wall_s:.0f}", "--watchdog-ms", f"{watchdog_ms:g}"]
         exe = Path(sys.executable).parent / "pmsm-drive"
         if plain:
             if not exe.exists():
@@ -670,8 +674,12 @@ class Session:
         long_s = a.seconds + a.memory_minutes * 60.0 + a.changes * 0.05
         if a.transport == "thread":
             self.drive = ThreadDrive()
+        elif a.transport == "socketcan":
+            self.drive = ProcessDrive(self.tmp, max_wall_s=long_s + 300.0 + a.ready_timeout, plain=a.plain_drive,
+                                      interface="socketcan", channel=a.channel, watchdog_ms=a.watchdog_ms)
         else:
-            self.drive = ProcessDrive(self.tmp, max_wall_s=long_s + 300.0, plain=a.plain_drive)
+            self.drive = ProcessDrive(self.tmp, max_wall_s=long_s + 300.0 + a.ready_timeout, plain=a.plain_drive,
+                                      watchdog_ms=a.watchdog_ms)
         self.probe_path = self.tmp / "probe.json"
         log_path = self.tmp / "host.log"
         result: dict = {"transport": a.transport}
@@ -768,8 +776,9 @@ class Session:
             if not self.drive.alive():  # type: ignore[union-attr]
                 raise SystemExit("error: the drive stopped before sending a heartbeat:\n"
                                  + getattr(self.drive, "stderr_tail", lambda: "")())
-            if time.monotonic() - t0 > 60.0:
-                raise SystemExit("error: no heartbeat from the drive within 60 s")
+            if time.monotonic() - t0 > self.args.ready_timeout:
+                raise SystemExit(f"error: no heartbeat from the drive within {self.args.ready_timeout:g} s "
+                                 "(--ready-timeout)")
             sup.poll(0.05)
         self.ready_after_s = time.monotonic() - t0
 
@@ -1102,9 +1111,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                    help="memory run (min); 0 skips it (default 10)")
     p.add_argument("--changes", type=int, default=500, help="setpoint changes for the latency (0 skips; default 500)")
     p.add_argument("--sample-s", type=float, default=5.0, help="memory sampling period (s, default 5)")
-    p.add_argument("--transport", choices=("thread", "udp-netns"), default="thread")
+    p.add_argument("--transport", choices=("thread", "udp-netns", "socketcan"), default="thread")
+    p.add_argument("-c", "--channel", default="vcan0", help="socketcan: the interface (default vcan0)")
     p.add_argument("--plain-drive", action="store_true",
-                   help="udp-netns: start .venv/bin/pmsm-drive unchanged (no run_slice timing; McuStatus only)")
+                   help="udp-netns, socketcan: start .venv/bin/pmsm-drive unchanged (no run_slice timing; "
+                   "McuStatus only)")
+    p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
+                   help="wait this long for the drive's first heartbeat (default 60; the VM needs more)")
+    p.add_argument("--watchdog-ms", type=float, default=100.0, metavar="MS",
+                   help="udp-netns, socketcan: the drive's command watchdog (default 100; the VM's slow host "
+                   "needs more)")
     p.add_argument("--no-probe", dest="probe", action="store_false",
                    help="do not run the idle jitter probe process (a control for machine stalls)")
     p.add_argument("--wait-quiet", type=float, default=0.0, metavar="MINUTES",
@@ -1115,6 +1131,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.seconds < 0 or args.memory_minutes < 0 or args.changes < 0 or not args.sample_s > 0:
         p.error("durations and counts must be >= 0, --sample-s > 0")
+    if not args.ready_timeout > 0:
+        p.error("--ready-timeout must be > 0")
+    if args.transport == "thread" and args.watchdog_ms != 100.0:
+        p.error("--watchdog-ms is for the process transports (udp-netns, socketcan)")
     return args
 
 
