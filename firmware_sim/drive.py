@@ -6,6 +6,7 @@ offline simulator set references, loads and enable flags on it and call :meth:`D
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -87,11 +88,7 @@ class Drive:
     def __post_init__(self) -> None:
         self.float_type = np.float32 if self.cfg.precision == "float32" else np.float64
         # one record for the compiled tick; the four parts are views into it
-        self._record = np.zeros(1, drive_record_dtype(self.float_type))
-        self.fw_params = self._record["fp"]
-        self.fw_state = self._record["fs"]
-        self.plant_params = self._record["pp"]
-        self.plant_state = self._record["ps"]
+        self._bind(np.zeros(1, drive_record_dtype(self.float_type)))
         self.set_noise(NoiseCfg())
         self._run_ticks = self._first_run_ticks
         self._configure_firmware()
@@ -105,6 +102,44 @@ class Drive:
         pp["cog_order_1"], pp["cog_order_2"] = 6.0, 12.0
         pp["inverter"] = float(INVERTERS.index(self.cfg.inverter))
         pp["dead_time"], pp["device_drop"] = self.cfg.dead_time_s, self.cfg.device_drop_v
+
+    def _bind(self, record: np.ndarray) -> None:
+        """Make ``record`` (a one-element record array) this drive's state; the four parts view into it."""
+        self._record = record
+        self.fw_params = record["fp"]
+        self.fw_state = record["fs"]
+        self.plant_params = record["pp"]
+        self.plant_state = record["ps"]
+
+    @property
+    def record(self) -> np.ndarray:
+        """The drive's whole state: a one-element array of ``layout.drive_record_dtype`` (firmware
+        parameters and state, plant parameters and state, noise generator) that the compiled tick runs on.
+
+        A view, not a copy; batch runs (firmware_sim.mcu.batch.run_drives) advance many drives' records
+        in place, and the setters and read-outs of each drive act on its record.
+        """
+        return self._record
+
+    def copy(self, into: np.ndarray | None = None) -> Drive:
+        """An independent drive in the same configuration and state (no tuning recomputed).
+
+        ``into``: a one-element slice of a record array of this drive's dtype (e.g. ``batch[i:i + 1]``);
+        the copy's record is then that slice, so many copies can live side by side in one array and run
+        together (firmware_sim.mcu.batch.run_drives) while each stays a Drive. Default: a new record.
+        """
+        if into is None:
+            into = self._record.copy()
+        else:
+            if into.shape != (1,) or into.dtype != self._record.dtype:
+                raise ConfigError(f"into must be a one-element record array of the drive's dtype, got "
+                                  f"shape {into.shape}")
+            into[0] = self._record[0]
+        twin = copy.copy(self)
+        twin._bind(into)
+        if getattr(self._run_ticks, "__self__", None) is self:  # not called yet: the twin's own first call
+            twin._run_ticks = twin._first_run_ticks
+        return twin
 
     # --- configuration -------------------------------------------------------------------------
     def _configure_firmware(self) -> None:

@@ -82,9 +82,15 @@ def drive_cfg_for(sc: Scenario, overrides: Mapping[str, object] | None = None) -
     return resolve_settings(sc, overrides).cfg
 
 
-def build_drive(sc: Scenario, controller: str, cfg: DriveCfg) -> Drive:
-    """A drive set up with the scenario's load model, noise and the chosen controller, enabled."""
-    drive = Drive(cfg=cfg, controller=controller)
+def build_drive(sc: Scenario, controller: str, cfg: DriveCfg, template: Drive | None = None,
+                into: np.ndarray | None = None) -> Drive:
+    """A drive set up with the scenario's load model, noise and the chosen controller, enabled.
+
+    ``template`` is a fresh ``Drive(cfg=cfg, controller=controller)`` to copy instead of building one
+    (the same record, without recomputing the firmware's tuning: a sweep builds one per batch);
+    ``into`` is the record slot of a batch the drive lives in (:meth:`Drive.copy`).
+    """
+    drive = Drive(cfg=cfg, controller=controller) if template is None else template.copy(into)
     if sc.sine_load is not None:
         drive.set_sine_load(sc.sine_load.amplitude_nm, sc.sine_load.freq_hz, sc.sine_load.t_s)
     if sc.cogging is not None:
@@ -103,20 +109,30 @@ def scenario_inputs(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return ref, rate, load
 
 
-def _window_mask(sc: Scenario, t: np.ndarray) -> np.ndarray:
+def window_mask(sc: Scenario, t: np.ndarray) -> np.ndarray:
+    """True for the samples at times t (s) inside any of the scenario's metric windows (what evaluate reads)."""
     keep = np.zeros(t.shape, dtype=bool)
     for w in sc.windows:
         keep |= (t >= w.t_start_s - 1e-9) & (t <= w.t_end_s + 1e-9)
     return keep
 
 
-def _segments(sc: Scenario, cfg: DriveCfg, n: int) -> list[tuple[int, int, int]]:
-    """(first tick, end tick, index of the parameter shift starting there or -1), at most CHUNK_S long."""
+def segments(sc: Scenario, tick_hz: int, n: int, chunk_ticks: int | None = None
+             ) -> list[tuple[int, int, PlantShift | None]]:
+    """Tick ranges [a, b) of an n-tick run of ``sc``, cut at the scenario's parameter shifts (and every
+    ``chunk_ticks`` if given), with the plant shift to apply before tick a (None: keep the plant as it is).
+
+    A shift at t_s starts at tick round(t_s·tick_hz) (at most n); of shifts on the same tick the later one
+    in time order wins. :func:`simulate` and the sweep's batch (host.sweep.batch) both run these.
+    """
     shifts = sorted(sc.param_shifts, key=lambda s: s.t_s)
-    starts = {min(n, int(round(s.t_s * cfg.tick_hz))): i for i, s in enumerate(shifts)}
-    chunk = max(1, int(round(CHUNK_S * cfg.tick_hz)))
-    cuts = sorted({0, n, *starts, *range(0, n, chunk)})
-    return [(a, b, starts.get(a, -1)) for a, b in pairwise(cuts)]
+    starts = {min(n, int(round(s.t_s * tick_hz))): s for s in shifts}
+    cuts = sorted({0, n, *starts, *(range(0, n, chunk_ticks) if chunk_ticks else ())})
+    out: list[tuple[int, int, PlantShift | None]] = []
+    for a, b in pairwise(cuts):
+        s = starts.get(a)
+        out.append((a, b, None if s is None else PlantShift(R_s=s.R_s, L=s.L, psi_f=s.psi_f, J=s.J, B=s.B)))
+    return out
 
 
 def _fault_time(log: np.ndarray, drive: Drive) -> float:
@@ -143,12 +159,10 @@ def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | No
     cfg = drive_cfg_for(sc, overrides)
     drive = build_drive(sc, controller, cfg)
     n = int(round(sc.duration_s * cfg.tick_hz))
-    shifts = sorted(sc.param_shifts, key=lambda s: s.t_s)
     kept: list[dict[str, np.ndarray]] = []
-    for a, b, shift in _segments(sc, cfg, n):
-        if shift >= 0:
-            s = shifts[shift]
-            drive.set_plant_shift(PlantShift(R_s=s.R_s, L=s.L, psi_f=s.psi_f, J=s.J, B=s.B))
+    for a, b, shift in segments(sc, cfg.tick_hz, n, max(1, int(round(CHUNK_S * cfg.tick_hz)))):
+        if shift is not None:
+            drive.set_plant_shift(shift)
         if b == a:
             continue
         t = np.arange(a, b) * cfg.T_s
@@ -157,7 +171,7 @@ def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | No
         chunk = {key: log[:, col] for key, col in _COLUMN.items()}
         for sink in sinks:
             sink.add(chunk)
-        sel = slice(None) if keep == "all" else _window_mask(sc, chunk["t"])
+        sel = slice(None) if keep == "all" else window_mask(sc, chunk["t"])
         part = {key: np.ascontiguousarray(v[sel]) for key, v in chunk.items()}
         if part["t"].size:
             kept.append(part)

@@ -220,12 +220,11 @@ def test_a_diverging_run_is_recorded_and_the_sweep_goes_on(short, tmp_path, monk
     real = batch.run_drives
     calls = []
 
-    def diverging(records, inputs, log=True):
-        logs, done = real(records, inputs, log)
-        calls.append(len(done))
-        if len(calls) == 1 and len(done) > 1:
-            done[1] = 3
-        return logs, done
+    def diverging(records, tables, which, a, b, log):
+        real(records, tables, which, a, b, log)
+        calls.append(len(log.done))
+        if len(calls) == 1 and len(log.done) > 1:
+            log.done[1] = 3
 
     monkeypatch.setattr(batch, "run_drives", diverging)
     space = Space.from_options(["J=uniform:0.5:1.5"], [], 4, 1)

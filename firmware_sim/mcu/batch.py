@@ -1,19 +1,32 @@
 """Many drives per compiled call: :func:`run_ticks` of firmware_sim.mcu.tick over an array of drive records,
-in parallel over cores (numba ``prange``).
+in parallel over cores (numba ``prange``), logging only what the caller asks for.
 
-Each drive is one element of a record array of ``layout.drive_record_dtype`` (the record a single
-``Drive`` owns), so the batch runs exactly the single drive's compiled tick on each element: no second
-copy of any equation, and a batch of one is the single drive bit for bit. The layout is an array of
-records (each drive's state contiguous), not a structure of arrays over drives: the tick is written
-for one record, and vectorising it across drives would need a second copy of it. Drives do not share
-anything (each record has its own noise generator), so threads never race and the result of each
-drive does not depend on the batch it runs in or on the number of threads.
+Layout: an array of records, one element of ``layout.drive_record_dtype`` per drive (the record a single
+``Drive`` owns; ``Drive.copy(into=records[i:i + 1])`` puts a drive there), not a structure of arrays over
+drives. This meets the intent of "structure of arrays over drives, built from the same kernels as the single
+drive" where it matters: there is ONE copy of the tick (tick.py's ``run_ticks``, the code ``Drive.run`` calls),
+run on each element, so a batch of one is the single drive bit for bit, and the drives are parallel over
+cores. A true structure of arrays (each field an array over drives, the tick vectorised across drives)
+would need a second, array-shaped copy of every equation of the firmware and the plant; its gain would be
+SIMD across drives, which the tick's branches (speed-loop divider, PWM on/off, switching inverter
+intervals, encoder, noise draws, faults) would mostly defeat, and the record of one drive (~1 KB) already
+stays in L1 while its ticks run. The measured split (benchmarks/README.md, "Sweep throughput") puts the
+compiled ticks at about 0.2 µs each, the same as the single drive's one-call figure: there is nothing a
+second layout would recover that pays for a second copy of the equations.
 
-Compiled with the project's options (firmware_sim._jit) plus ``parallel=True``; the thread count is
-numba's (``numba.set_num_threads``). Not cached on disk: numba refreshes a cached kernel only when its
-own file changes, so a cached batch kernel would keep running an old tick after tick.py changed (the
-stale-cache problem of _jit). Compiling it costs a few seconds once per process; the tick kernels it
-calls come from their own caches, the same code ``Drive.run`` calls.
+Logging: ``run_ticks`` writes a full tick log row (layout.LOG_COLUMNS) per tick. The batch gives it a small
+per-drive scratch of ``CHUNK_TICKS`` rows, which stays in cache, and copies out only the wanted columns of
+the wanted ticks (e.g. the samples inside a scenario's metric windows, the signals its metrics read): a
+batch's log is (drives, columns, kept ticks), not (drives, ticks, 13). The ticks are the same whatever the
+chunking (``run_ticks`` keeps no state outside the record), so the kept samples equal ``Drive.run``'s log.
+
+Drives do not share anything (each record has its own noise generator), so threads never race and each
+drive's result does not depend on the batch it runs in or on the number of threads. The kernel releases
+the GIL (``nogil``): a caller may prepare the next batch in Python while one runs (host.sweep.engine).
+Compiled with the project's options (firmware_sim._jit) plus ``parallel`` and ``nogil``, cached in the
+project's versioned cache folder (a change of any firmware_sim source, tick.py included, starts a new
+folder, so a cached batch kernel never runs an old tick). The thread count is numba's
+(``numba.set_num_threads``, per calling thread).
 """
 
 from __future__ import annotations
@@ -21,33 +34,93 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from firmware_sim._jit import _OPTIONS
+from firmware_sim.mcu.layout import LOG_COLUMNS
 from firmware_sim.mcu.tick import run_ticks
 
+CHUNK_TICKS = 256
+"""Ticks per call of ``run_ticks`` inside the batch (its scratch log: 256 × 13 float64 = 26 KB)."""
 
-@numba.njit(cache=False, error_model="numpy", fastmath=False, parallel=True)
-def run_batch(n, records, inputs, logs, done):
-    """Run n ticks on every drive of ``records`` (shape (B,)); ``done[i]`` = ticks drive i ran (< n: diverged).
+_N_LOG = len(LOG_COLUMNS)
 
-    ``inputs`` is (B, n, 3) float64 per-tick ω* (rad/s), dω*/dt (rad/s²) and base load (N·m) of each
-    drive (layout.INPUT_COLUMNS); ``logs`` is (B, n, len(LOG_COLUMNS)) float64 filled per tick, or
-    (B, 0, len(LOG_COLUMNS)) for no log.
+
+def _njit(fn):
+    """numba.njit with the project's options, parallel and nogil; cached where the project's cache is."""
+    try:
+        return numba.njit(cache=True, parallel=True, nogil=True, **_OPTIONS)(fn)
+    except RuntimeError as exc:  # no writable cache locator: firmware_sim._jit has warned already
+        if "cannot cache" not in str(exc):
+            raise
+        return numba.njit(cache=False, parallel=True, nogil=True, **_OPTIONS)(fn)
+
+
+@_njit
+def run_batch(a, b, records, tables, which, dest, columns, out, done):
+    """Advance every live drive of ``records`` (shape (B,)) from tick a to tick b.
+
+    A drive is live if ``done[i] == a`` (it ran every tick before a); afterwards ``done[i]`` is the ticks
+    it has run (< b: it diverged, and later calls skip it). Drive i reads its per-tick inputs from
+    ``tables[which[i], j]`` (``tables`` is (K, n, 3) float64 of layout.INPUT_COLUMNS, so drives that share a
+    scenario share its table). Tick j's log row is kept if ``dest[j] >= 0``: its columns ``columns``
+    (indices into LOG_COLUMNS) go to ``out[i, :, dest[j]]`` (``out`` is (B, len(columns), kept) float64).
     """
     for i in numba.prange(records.shape[0]):
-        done[i] = run_ticks(n, records[i:i + 1], 0.0, 0.0, 0.0, inputs[i], logs[i])
+        if done[i] != a:
+            continue
+        scratch = np.empty((CHUNK_TICKS, _N_LOG))
+        table = tables[which[i]]
+        j = a
+        while j < b:
+            m = min(CHUNK_TICKS, b - j)
+            got = run_ticks(m, records[i:i + 1], 0.0, 0.0, 0.0, table[j:j + m], scratch[:m])
+            for r in range(got):
+                k = dest[j + r]
+                if k >= 0:
+                    for c in range(columns.shape[0]):
+                        out[i, c, k] = scratch[r, columns[c]]
+            j += got
+            if got < m:
+                break
+        done[i] = j
 
 
-def run_drives(records: np.ndarray, inputs: np.ndarray, log: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Run every drive of ``records`` over its (n, 3) input table; returns (logs, ticks done per drive).
+class BatchLog:
+    """What a batch keeps of its drives' tick logs: ``columns`` (LOG_COLUMNS names) at ticks ``keep``.
 
-    ``records`` is modified in place (the drives advance), as ``Drive.run`` modifies its own record.
+    ``values[i, c]`` is drive i's column ``columns[c]`` over the kept ticks (contiguous, float64);
+    ``done[i]`` the ticks drive i ran (< n: its plant diverged).
     """
-    b, n = inputs.shape[0], inputs.shape[1]
-    if records.shape != (b,):
-        raise ValueError(f"records must have shape ({b},), got {records.shape}")
-    from firmware_sim.mcu.layout import LOG_COLUMNS
 
-    logs = np.empty((b, n if log else 0, len(LOG_COLUMNS)))
-    done = np.zeros(b, dtype=np.int64)
-    if b:
-        run_batch(n, records, np.ascontiguousarray(inputs, dtype=np.float64), logs, done)
-    return logs, done
+    def __init__(self, n_drives: int, n_ticks: int, columns: tuple[str, ...], keep: np.ndarray) -> None:
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (n_ticks,):
+            raise ValueError(f"keep must have shape ({n_ticks},), got {keep.shape}")
+        self.columns = tuple(columns)
+        self.n_ticks = n_ticks
+        self.dest = np.where(keep, np.cumsum(keep) - 1, -1).astype(np.int64)
+        self._cols = np.array([LOG_COLUMNS.index(c) for c in self.columns], dtype=np.int64)
+        self.values = np.zeros((n_drives, len(self.columns), int(keep.sum())))
+        self.done = np.zeros(n_drives, dtype=np.int64)
+
+    def series(self, i: int) -> dict[str, np.ndarray]:
+        """Drive i's kept samples by column name (views)."""
+        return {c: self.values[i, k] for k, c in enumerate(self.columns)}
+
+
+def run_drives(records: np.ndarray, tables: np.ndarray, which: np.ndarray, a: int, b: int,
+               log: BatchLog) -> None:
+    """Run ticks [a, b) of every live drive of ``records`` (see :func:`run_batch`), in place.
+
+    ``records`` advance as ``Drive.run`` advances its own record; ``log`` collects the kept samples and the
+    ticks done. Call it for consecutive ranges (e.g. between plant shifts set on the drives in between).
+    """
+    n_drives = records.shape[0]
+    if tables.ndim != 3 or tables.shape[2] != 3 or tables.shape[1] < b:
+        raise ValueError(f"tables must be (K, >= {b}, 3), got {tables.shape}")
+    if which.shape != (n_drives,) or (n_drives and not 0 <= which.min() <= which.max() < tables.shape[0]):
+        raise ValueError("which must give a table index for every drive")
+    if log.values.shape[0] != n_drives or not 0 <= a <= b <= log.n_ticks:
+        raise ValueError("log does not match the drives or the tick range")
+    if n_drives and b > a:
+        run_batch(a, b, records, np.ascontiguousarray(tables, dtype=np.float64),
+                  np.ascontiguousarray(which, dtype=np.int64), log.dest, log._cols, log.values, log.done)

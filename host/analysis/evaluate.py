@@ -108,6 +108,18 @@ def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> 
     return {key: _clean(calc[key]()) if key in calc else None for key in w.metrics}
 
 
+def signals_needed(sc: Scenario, with_load: bool = True) -> tuple[str, ...]:
+    """The signals besides ``t`` that :func:`evaluate` reads for scenario sc, sorted.
+
+    ``T_L`` is read for the phase lag only if the series has it (``with_load``); else the scenario's
+    load profile stands in. Samples outside the scenario's windows are never read.
+    """
+    needed = {name for w in sc.windows for key in w.metrics for name in _NEEDS[key]}
+    if with_load and any(w.event == "sine_load" and "phase_lag_deg" in w.metrics for w in sc.windows):
+        needed.add("T_L")
+    return tuple(sorted(needed))
+
+
 def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
     """All :data:`~host.analysis.metrics.METRIC_KEYS` for one run of scenario sc.
 
@@ -124,9 +136,7 @@ def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
         A signal that a requested metric needs is missing, has the wrong length, or ``t`` is not
         increasing.
     """
-    needed = {name for w in sc.windows for key in w.metrics for name in _NEEDS[key]}
-    if any(w.event == "sine_load" and "phase_lag_deg" in w.metrics for w in sc.windows) and "T_L" in ts:
-        needed.add("T_L")
+    needed = set(signals_needed(sc, with_load="T_L" in ts))
     series = _series(ts, needed)
     result: dict[str, float | None] = dict.fromkeys(m.METRIC_KEYS)
     for w in sc.windows:

@@ -1,31 +1,41 @@
 """``simulate()`` for many runs at once: one compiled call per scenario segment for a whole batch of drives.
 
-Each run is set up exactly as :func:`host.simulate.simulate` sets it up (``drive_cfg_for``,
-``build_drive``, ``scenario_inputs``, the same segments between the scenario's parameter shifts), then
-the drives' records run together in :func:`firmware_sim.mcu.batch.run_drives` (the single drive's
-compiled tick over an array of records, in parallel over numba's threads), and each run's metrics come
-from the same :func:`host.analysis.evaluate.evaluate`. So a batch of one is ``simulate`` bit for bit.
+Each run is set up as :func:`host.simulate.simulate` sets it up: the same settings (``drive_cfg_for``), the
+same drive (``build_drive``, here from one template ``Drive`` per controller and settings, copied into the
+batch's record array with :meth:`Drive.copy`), the same inputs (``scenario_inputs``; runs with the same
+speed profile and loads share one table) and the same segments between the scenario's parameter shifts
+(:func:`host.simulate.segments`). The drives' records then run together in
+:func:`firmware_sim.mcu.batch.run_drives` (the single drive's compiled tick over an array of records, in
+parallel over numba's threads), and each run's metrics come from the same
+:func:`host.analysis.evaluate.evaluate`. So a batch of one is ``simulate`` bit for bit.
 
-Memory: the full-rate tick log of one batch only (batch size × ticks × 13 float64, e.g. 8 runs of
-Case 2: 5 MB); it is dropped once the batch's metrics are computed.
+Memory: the batch keeps only what ``evaluate`` reads, the signals its metrics need
+(:func:`host.analysis.evaluate.signals_needed`) at the ticks inside the scenario's metric windows, e.g.
+16 runs of Case 2: 16 × 6 signals × 6000 ticks × 8 B = 4.6 MB; it is dropped once the metrics are computed.
+
+A batch is prepared (:class:`Batch`, Python), run (:meth:`Batch.run`, compiled; the GIL is released while
+the ticks run) and evaluated (:meth:`Batch.results`, Python) in three steps, so that a caller can overlap
+one batch's compiled ticks with the Python work of others (host.sweep.engine.run_local).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from itertools import pairwise
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_sim.config import DriveCfg
 from firmware_sim.drive import Drive, PlantShift
 from firmware_sim.errors import DriveError
-from firmware_sim.mcu.batch import run_drives
-from firmware_sim.mcu.layout import LOG_COLUMNS
-from host.analysis.evaluate import evaluate
+from firmware_sim.mcu.batch import BatchLog, run_drives
+from host.analysis.evaluate import evaluate, signals_needed
 from host.errors import HostError
 from host.scenario import Scenario
-from host.simulate import SERIES_KEYS, build_drive, drive_cfg_for, scenario_inputs
+from host.simulate import build_drive, drive_cfg_for, scenario_inputs, segments, window_mask
+
+Item = tuple[Scenario, str, Mapping[str, object]]
+"""(scenario, controller, DriveCfg overrides) of one run, as ``simulate(sc, controller, overrides)``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,65 +48,145 @@ class BatchRun:
     diverged: bool = False
 
 
-def segments(sc: Scenario, n: int, tick_hz: int) -> list[tuple[int, int, PlantShift | None]]:
-    """Tick ranges [a, b) of the run between parameter shifts, and the shift that starts each (None first)."""
-    shifts = sorted(sc.param_shifts, key=lambda s: s.t_s)
-    bounds = [0, *(min(n, int(round(s.t_s * tick_hz))) for s in shifts), n]
-    out: list[tuple[int, int, PlantShift | None]] = []
-    for i, (a, b) in enumerate(pairwise(bounds)):
-        s = shifts[i - 1] if i > 0 else None
-        out.append((a, b, None if s is None else PlantShift(R_s=s.R_s, L=s.L, psi_f=s.psi_f, J=s.J, B=s.B)))
-    return out
+@dataclass
+class _Member:
+    idx: int
+    sc: Scenario
+    drive: Drive | None
+    plan: list[tuple[int, int, PlantShift | None]]
 
 
-def simulate_batch(items: Sequence[tuple[Scenario, str, Mapping[str, object]]]) -> list[BatchRun]:
-    """Run every (scenario, controller, overrides) item; items with the same length, tick rate, precision
-    and shift times run together in one compiled call per segment."""
-    results: list[BatchRun | None] = [None] * len(items)
-    groups: dict[tuple, list[tuple[int, Drive, np.ndarray]]] = {}
-    for idx, (sc, controller, overrides) in enumerate(items):
+@dataclass
+class _Group:
+    """Runs of the same length, tick rate, precision, segment bounds and metric windows: one kernel call
+    per segment."""
+
+    n: int
+    T_s: float
+    signals: tuple[str, ...]
+    template_dtype: np.dtype
+    members: list[_Member] = field(default_factory=list)
+    tables: list[np.ndarray] = field(default_factory=list)
+    which: list[int] = field(default_factory=list)
+    table_of: dict[tuple, int] = field(default_factory=dict)
+
+
+def _kept_ticks(sc: Scenario, n: int, T_s: float) -> np.ndarray:
+    """Ticks whose samples evaluate may read: inside a metric window, widened by one tick each side (a
+    superset of every window's own selection, whatever the rounding of t at a window's edge)."""
+    inside = window_mask(sc, np.arange(n) * T_s)
+    keep = inside.copy()
+    keep[1:] |= inside[:-1]
+    keep[:-1] |= inside[1:]
+    return keep
+
+
+class Batch:
+    """Runs of ``items`` set up for the batch kernel. ``Batch(items).run().results()`` is
+    ``[simulate(*item).metrics ...]`` as :class:`BatchRun` (never raising for one run's error)."""
+
+    def __init__(self, items: Sequence[Item]) -> None:
+        self.items = list(items)
+        self._results: list[BatchRun | None] = [None] * len(self.items)
+        cfgs: dict[tuple, DriveCfg | HostError | DriveError] = {}
+        templates: dict[tuple[str, DriveCfg], Drive | DriveError] = {}
+        groups: dict[tuple, _Group] = {}
+        pending: list[tuple[_Group, int, str, DriveCfg, Drive, list]] = []
+        for idx, (sc, controller, overrides) in enumerate(self.items):
+            try:
+                cfg = _cached(cfgs, (sc.drive, tuple(sorted(overrides.items()))),
+                              lambda sc=sc, o=overrides: drive_cfg_for(sc, o))
+                template = _cached(templates, (controller, cfg),
+                                   lambda cfg=cfg, c=controller: Drive(cfg=cfg, controller=c))
+            except (HostError, DriveError) as exc:
+                self._results[idx] = BatchRun(None, 0, str(exc))
+                continue
+            n = int(round(sc.duration_s * cfg.tick_hz))
+            plan = segments(sc, cfg.tick_hz, n)
+            signals = signals_needed(sc)
+            key = (n, cfg.tick_hz, cfg.T_s, cfg.precision, tuple((a, b) for a, b, _ in plan), sc.windows, signals)
+            group = groups.get(key)
+            if group is None:
+                group = groups[key] = _Group(n, cfg.T_s, signals, template.record.dtype)
+            pending.append((group, idx, controller, cfg, template, plan))
+        self._groups = list(groups.values())
+        self._setup(pending)
+
+    def _setup(self, pending: list) -> None:
+        """Every group's record array, drives in it, shared input tables and log."""
+        slots: dict[int, int] = {}
+        for group, *_ in pending:
+            slots[id(group)] = slots.get(id(group), 0) + 1
+        self._records = {id(g): np.zeros(slots.get(id(g), 0), g.template_dtype) for g in self._groups}
+        for group, idx, controller, cfg, template, plan in pending:
+            sc = self.items[idx][0]
+            records = self._records[id(group)]
+            slot = len(group.members)
+            try:
+                drive = build_drive(sc, controller, cfg, template, records[slot:slot + 1])
+            except (HostError, DriveError) as exc:
+                self._results[idx] = BatchRun(None, 0, str(exc))
+                drive = None
+            group.members.append(_Member(idx, sc, drive, plan))
+            inputs_key = (sc.speed, sc.load_steps, sc.sine_load)
+            if inputs_key not in group.table_of:
+                group.table_of[inputs_key] = len(group.tables)
+                group.tables.append(np.stack(scenario_inputs(sc, np.arange(group.n) * group.T_s), axis=1))
+            group.which.append(group.table_of[inputs_key])
+        self._logs = {}
+        for g in self._groups:
+            keep = _kept_ticks(g.members[0].sc, g.n, g.T_s)
+            log = BatchLog(len(g.members), g.n, ("t", *g.signals), keep)
+            for i, mem in enumerate(g.members):
+                if mem.drive is None:
+                    log.done[i] = -1  # not set up: the kernel skips it
+            self._logs[id(g)] = log
+
+    def run(self) -> Batch:
+        """Run every group's drives through their segments (compiled; no GIL held while ticks run)."""
+        for g in self._groups:
+            records, log = self._records[id(g)], self._logs[id(g)]
+            tables = np.stack(g.tables)
+            which = np.asarray(g.which, dtype=np.int64)
+            for s, (a, b, _) in enumerate(g.members[0].plan):
+                for mem in g.members:  # this run's own shift factors, on its drive (a view into records)
+                    shift = mem.plan[s][2]
+                    if shift is not None and mem.drive is not None:
+                        mem.drive.set_plant_shift(shift)
+                run_drives(records, tables, which, a, b, log)
+        return self
+
+    def results(self) -> list[BatchRun]:
+        """Each item's outcome, in order: metrics by ``evaluate`` of the kept samples."""
+        for g in self._groups:
+            log = self._logs[id(g)]
+            for i, mem in enumerate(g.members):
+                if mem.drive is None:
+                    continue
+                if log.done[i] < g.n:
+                    self._results[mem.idx] = BatchRun(None, mem.drive.fault, "plant state is not finite",
+                                                      diverged=True)
+                    continue
+                self._results[mem.idx] = BatchRun(evaluate(mem.sc, log.series(i)), mem.drive.fault)
+        self._records.clear()
+        self._logs.clear()
+        return [r if r is not None else BatchRun(None, 0, "not run") for r in self._results]
+
+
+def _cached(cache: dict, key: tuple, make):
+    """cache[key], made once by make(); an error of make() is cached and raised again for the same key."""
+    if key not in cache:
         try:
-            cfg = drive_cfg_for(sc, overrides)
-            drive = build_drive(sc, controller, cfg)
+            cache[key] = make()
         except (HostError, DriveError) as exc:
-            results[idx] = BatchRun(None, 0, str(exc))
-            continue
-        n = int(round(sc.duration_s * cfg.tick_hz))
-        t = np.arange(n) * cfg.T_s
-        table = np.stack(scenario_inputs(sc, t), axis=1)
-        key = (n, cfg.tick_hz, cfg.precision, tuple((a, b) for a, b, _ in segments(sc, n, cfg.tick_hz)))
-        groups.setdefault(key, []).append((idx, drive, table))
-    for (n, tick_hz, _, _), members in groups.items():
-        _run_group(items, members, n, tick_hz, results)
-    return [r if r is not None else BatchRun(None, 0, "not run") for r in results]
+            cache[key] = exc
+    value = cache[key]
+    if isinstance(value, HostError | DriveError):
+        raise value
+    return value
 
 
-def _run_group(items, members, n: int, tick_hz: int, results: list[BatchRun | None]) -> None:
-    drives = [d for _, d, _ in members]
-    plans = [segments(items[idx][0], n, tick_hz) for idx, _, _ in members]  # same bounds, own factors
-    records = np.concatenate([d._record for d in drives])  # the drives' own records, side by side
-    tables = np.stack([tbl for _, _, tbl in members])
-    alive = np.ones(len(members), dtype=bool)
-    logs = []
-    for s, (a, b, _) in enumerate(plans[0]):
-        for i, d in enumerate(drives):  # Drive.set_plant_shift, on the record the batch runs
-            shift = plans[i][s][2]
-            if shift is not None:
-                d._record[0] = records[i]
-                d.set_plant_shift(shift)
-                records[i] = d._record[0]
-        if b > a:
-            log, done = run_drives(records, tables[:, a:b])
-            alive &= done == b - a
-            logs.append(log)
-    if len(logs) == 1:
-        full = logs[0]
-    else:
-        full = np.concatenate(logs, axis=1) if logs else np.zeros((len(members), 0, len(LOG_COLUMNS)))
-    for i, (idx, _, _) in enumerate(members):
-        fault = int(records[i]["fs"]["fault"])
-        if not alive[i]:
-            results[idx] = BatchRun(None, fault, "plant state is not finite", diverged=True)
-            continue
-        series = {key: np.ascontiguousarray(full[i, :, LOG_COLUMNS.index(key)]) for key in SERIES_KEYS}
-        results[idx] = BatchRun(evaluate(items[idx][0], series), fault)
+def simulate_batch(items: Sequence[Item]) -> list[BatchRun]:
+    """Run every (scenario, controller, overrides) item; items with the same length, tick rate, precision,
+    shift times and windows run together in one compiled call per segment."""
+    return Batch(items).run().results()
