@@ -31,6 +31,14 @@ folder, so a cached batch kernel never runs an old tick). The thread count is nu
 
 from __future__ import annotations
 
+import os
+
+# numba's OpenMP threads spin for a while after each parallel call (GNU OpenMP's default wait policy),
+# taking the cores the caller's Python work (the next batch's set-up, metrics) needs between batches: on 2
+# cores about 0.45 ms of CPU per Case 2 run. Passive waiting costs nothing measurable here. Read by libgomp
+# when numba first starts its threads; a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
 import numba
 import numpy as np
 

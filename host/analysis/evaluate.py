@@ -63,15 +63,19 @@ def _clean(value: float | None) -> float | None:
 
 def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> dict[str, float | None]:
     t_all = s["t"]
-    sel = (t_all >= w.t_start_s - _WINDOW_TOL) & (t_all <= w.t_end_s + _WINDOW_TOL)
-    if sel.sum() < 2:
-        return dict.fromkeys(w.metrics)
+    # t is strictly increasing (_series), so the samples with t_start - tol <= t <= t_end + tol are one
+    # contiguous range: slice views instead of masked copies (the same samples)
+    sel = slice(int(np.searchsorted(t_all, w.t_start_s - _WINDOW_TOL, side="left")),
+                int(np.searchsorted(t_all, w.t_end_s + _WINDOW_TOL, side="right")))
     t = t_all[sel]
+    if t.size < 2:
+        return dict.fromkeys(w.metrics)
+    cut: dict[str, np.ndarray] = {}
 
     def sig(name: str) -> np.ndarray:
-        if name == "T_L" and "T_L" not in s:
-            return _scenario.load_torque(sc, t)
-        return s[name][sel]
+        if name not in cut:
+            cut[name] = _scenario.load_torque(sc, t) if name == "T_L" and "T_L" not in s else s[name][sel]
+        return cut[name]
 
     ev = w.event_t_s
     calc: dict[str, Callable[[], float | None]] = {

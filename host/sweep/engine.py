@@ -11,10 +11,11 @@ Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 from host.errors import HostError
-from host.sweep.run import SweepSpec, run_rows
+from host.sweep.run import RowsBatch, SweepSpec, run_rows
 
 Rows = list[dict[str, Any]]
 OnBatch = Callable[[Rows], None]
@@ -30,7 +31,13 @@ def batches(n_rows: int, batch_size: int) -> Iterator[range]:
 
 def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = 8) -> None:
     """Run every row in this process, batch after batch; each batch's drives run in parallel on ``jobs``
-    numba threads (the batch kernel's prange). Memory: one batch's tick logs at a time."""
+    numba threads (the batch kernel's prange).
+
+    A pipeline of two: while one batch's compiled ticks run on a worker thread (the kernel releases the
+    GIL), this thread sets up the next batch and computes the previous one's metrics, so the Python work
+    per run hides behind the compiled work instead of adding to it. Batches are handed to ``on_batch`` in
+    order. Memory: the tick logs of at most two batches at a time.
+    """
     import numba
 
     if jobs < 1:
@@ -38,13 +45,20 @@ def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int
     if jobs > numba.config.NUMBA_NUM_THREADS:
         raise HostError(f"--jobs {jobs}: at most {numba.config.NUMBA_NUM_THREADS} threads here "
                         "(NUMBA_NUM_THREADS)")
-    previous = numba.get_num_threads()
-    numba.set_num_threads(jobs)
-    try:
+    # numba's thread count is per calling thread: the worker that launches the kernels sets its own
+    with ThreadPoolExecutor(1, thread_name_prefix="sweep-kernel", initializer=numba.set_num_threads,
+                            initargs=(jobs,)) as pool:
+        running: Future[RowsBatch] | None = None
         for b in batches(spec.n_rows, batch_size):
-            on_batch(run_rows(spec, b))
-    finally:
-        numba.set_num_threads(previous)
+            nxt = RowsBatch(spec, b)  # overlaps the running batch's ticks
+            if running is not None:
+                done = running.result()
+                running = pool.submit(nxt.run)
+                on_batch(done.rows())  # overlaps the next batch's ticks
+            else:
+                running = pool.submit(nxt.run)
+        if running is not None:
+            on_batch(running.result().rows())
 
 
 def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = 8) -> None:

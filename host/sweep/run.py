@@ -120,32 +120,56 @@ def _fault_name(code: int) -> str:
     return FAULT_NAMES[code] if code < len(FAULT_NAMES) else str(code)
 
 
+class RowsBatch:
+    """Rows of one batch of a sweep in three steps: set up (here, Python), :meth:`run` (the compiled
+    batch call, host.sweep.batch; the GIL is released while ticks run) and :meth:`rows` (metrics, Python).
+
+    ``run_rows`` does the three in a row; ``host.sweep.engine.run_local`` overlaps one batch's :meth:`run`
+    with the set-up and :meth:`rows` of its neighbours. Never raises for a run that faults, diverges or has
+    bad inputs.
+    """
+
+    def __init__(self, spec: SweepSpec, rows: Sequence[int]) -> None:
+        from host.sweep.batch import Batch
+
+        self._out: list[dict[str, Any]] = []
+        self._todo: list[dict[str, Any]] = []
+        items: list[tuple[Scenario, str, dict[str, object]]] = []
+        for k in rows:
+            controller, plant, values, sc, overrides = run_inputs(spec, k)
+            row = _row(k, controller, plant, values)
+            self._out.append(row)
+            reason = validate_inputs({key: values[key] for key in spec.space.keys})
+            if reason is not None:
+                _finish(row, None, "invalid", error=reason)
+            else:
+                self._todo.append(row)
+                items.append((sc, controller, overrides))
+        self._batch = Batch(items)
+
+    def run(self) -> RowsBatch:
+        """Run the batch's drives (compiled)."""
+        self._batch.run()
+        return self
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The batch's rows, in order (after :meth:`run`)."""
+        for row, res in zip(self._todo, self._batch.results(), strict=True):
+            if res.diverged:
+                _finish(row, None, "diverged", "PlantDiverged", res.error)
+            elif res.metrics is None:
+                _finish(row, None, "invalid", error=res.error)
+            elif res.fault:
+                _finish(row, res.metrics, "fault", _fault_name(res.fault))
+            else:
+                _finish(row, res.metrics, "ok")
+        return self._out
+
+
 def run_rows(spec: SweepSpec, rows: Sequence[int]) -> list[dict[str, Any]]:
     """Rows ``rows`` of the sweep, in order (one batch: every valid run in one compiled batch call per
     scenario segment, host.sweep.batch). Never raises for a run that faults, diverges or has bad inputs."""
-    from host.sweep.batch import simulate_batch
-
-    out: list[dict[str, Any]] = []
-    todo: list[tuple[dict[str, Any], tuple[Scenario, str, dict[str, object]]]] = []
-    for k in rows:
-        controller, plant, values, sc, overrides = run_inputs(spec, k)
-        row = _row(k, controller, plant, values)
-        out.append(row)
-        reason = validate_inputs({key: values[key] for key in spec.space.keys})
-        if reason is not None:
-            _finish(row, None, "invalid", error=reason)
-        else:
-            todo.append((row, (sc, controller, overrides)))
-    for (row, _), res in zip(todo, simulate_batch([item for _, item in todo]), strict=True):
-        if res.diverged:
-            _finish(row, None, "diverged", "PlantDiverged", res.error)
-        elif res.metrics is None:
-            _finish(row, None, "invalid", error=res.error)
-        elif res.fault:
-            _finish(row, res.metrics, "fault", _fault_name(res.fault))
-        else:
-            _finish(row, res.metrics, "ok")
-    return out
+    return RowsBatch(spec, rows).run().rows()
 
 
 def is_number(value: object) -> bool:
