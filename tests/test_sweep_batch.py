@@ -1,0 +1,155 @@
+"""The sweep's batch path: Drive.copy/record, the shared shift segments, the batch kernel's reduced log,
+shared input tables, and the two-batch pipeline of run_local."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_sim.drive import Drive, PlantShift
+from firmware_sim.errors import ConfigError
+from firmware_sim.mcu.batch import CHUNK_TICKS, BatchLog, run_drives
+from firmware_sim.mcu.layout import LOG_COLUMNS
+from host.analysis.evaluate import evaluate, signals_needed
+from host.scenario import ParamShift, load_scenario
+from host.simulate import CHUNK_S, segments, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _drive() -> Drive:
+    d = Drive(controller="ptasmsc-v2")
+    d.enable()
+    return d
+
+
+def test_copy_is_independent_and_equal():
+    d = _drive()
+    twin = d.copy()
+    assert twin.record is not d.record and twin.record.dtype == d.record.dtype
+    a = d.run(500, 150.0, log=True)
+    assert twin.ticks == 0  # the copy did not move
+    b = twin.run(500, 150.0, log=True)
+    assert np.array_equal(a, b)  # same configuration and state: the same ticks bit for bit
+    twin.set_plant_shift(PlantShift(J=2.0))
+    assert d.plant_params[0]["J"] != twin.plant_params[0]["J"]
+
+
+def test_copy_into_a_batch_array_lives_there():
+    d = _drive()
+    arr = np.zeros(3, d.record.dtype)
+    c = d.copy(arr[1:2])
+    c.run(10, 50.0)
+    assert list(arr["fs"]["ticks"]) == [0, 10, 0] and c.ticks == 10
+    c.set_plant_shift(PlantShift(R_s=2.0))
+    assert arr["pp"]["R_s"][1] == 2.0 * d.motor.R_s
+    with pytest.raises(ConfigError, match="one-element record array"):
+        d.copy(arr[0:2])
+    other = Drive(controller="pi", cfg=replace(d.cfg, precision="float64"))
+    with pytest.raises(ConfigError, match="one-element record array"):
+        other.copy(arr[0:1])
+
+
+def test_segments_cut_at_shifts_and_chunks():
+    sc = load_scenario(ROOT / "scenarios" / "case6d_noise_shift.toml")
+    shifts = (ParamShift(t_s=0.0, J=1.5), ParamShift(t_s=0.25, R_s=2.0), ParamShift(t_s=0.25, R_s=3.0),
+              ParamShift(t_s=9.0, J=0.5))
+    sc = replace(sc, param_shifts=shifts)
+    segs = segments(sc, 10_000, 5000)
+    assert [(a, b) for a, b, _ in segs] == [(0, 2500), (2500, 5000)]
+    assert segs[0][2] == PlantShift(J=1.5)
+    assert segs[1][2] == PlantShift(R_s=3.0)  # of two shifts on one tick the later in the list wins
+    chunked = segments(sc, 10_000, 5000, chunk_ticks=2000)
+    assert [(a, b) for a, b, _ in chunked] == [(0, 2000), (2000, 2500), (2500, 4000), (4000, 5000)]
+    assert [s for _, _, s in chunked] == [PlantShift(J=1.5), None, PlantShift(R_s=3.0), None]
+    assert segments(replace(sc, param_shifts=()), 10_000, 100) == [(0, 100, None)]
+    assert CHUNK_S == 1.0
+
+
+def test_batch_log_keeps_only_the_asked_samples_bit_for_bit():
+    d = _drive()
+    n = 3 * CHUNK_TICKS + 17  # several chunks of the kernel and a partial one
+    ref = d.copy().run(n, 120.0, 0.0, 0.5, log=True)
+    records = np.zeros(2, d.record.dtype)
+    drives = [d.copy(records[i:i + 1]) for i in range(2)]
+    drives[1].set_plant_shift(PlantShift(J=1.4))
+    tables = np.zeros((2, n, 3))
+    tables[0, :, 0], tables[0, :, 2] = 120.0, 0.5
+    tables[1, :, 0] = 80.0
+    keep = np.zeros(n, dtype=bool)
+    keep[100:400] = keep[n - 5:] = True
+    log = BatchLog(2, n, ("t", "omega", "i_q"), keep)
+    run_drives(records, tables, np.array([0, 1]), 0, 300, log)  # in two calls, as between plant shifts
+    run_drives(records, tables, np.array([0, 1]), 300, n, log)
+    assert log.values.shape == (2, 3, 305) and list(log.done) == [n, n]
+    got = log.series(0)
+    for name in ("t", "omega", "i_q"):
+        assert np.array_equal(got[name], ref[keep, LOG_COLUMNS.index(name)]), name
+    other = Drive(controller="ptasmsc-v2")
+    other.enable()
+    other.set_plant_shift(PlantShift(J=1.4))
+    assert np.array_equal(log.series(1)["omega"], other.run(n, 80.0, log=True)[keep, LOG_COLUMNS.index("omega")])
+    assert drives[0].ticks == n  # the drives' own read-outs see the batch's records
+
+
+def test_a_diverged_drive_is_skipped_in_later_ranges():
+    d = _drive()
+    records = np.zeros(2, d.record.dtype)
+    [d.copy(records[i:i + 1]) for i in range(2)]
+    tables = np.zeros((1, 100, 3))
+    log = BatchLog(2, 100, ("t",), np.ones(100, dtype=bool))
+    log.done[1] = -1  # e.g. not set up
+    run_drives(records, tables, np.zeros(2, dtype=np.int64), 0, 50, log)
+    run_drives(records, tables, np.zeros(2, dtype=np.int64), 50, 100, log)
+    assert list(log.done) == [100, -1] and records["fs"]["ticks"][1] == 0
+
+
+def test_batch_keeps_only_what_evaluate_reads():
+    from host.sweep.batch import Batch
+
+    sc = load_scenario(ROOT / "scenarios" / "case2_step.toml")
+    sc = replace(sc, windows=(sc.windows[1],), duration_s=0.5)  # steady window 0.4-0.6 only
+    batch = Batch([(sc, "ptsmc", {}), (sc, "pi", {})])
+    (log,) = batch._logs.values()
+    assert log.columns == ("t", *signals_needed(sc)) == ("t", "i_q", "omega", "omega_ref")
+    assert log.values.shape[:2] == (2, 4) and 1000 <= log.values.shape[2] <= 1003  # 0.4-0.5 s of 5000 ticks
+    (tables,) = [g.tables for g in batch._groups]
+    assert len(tables) == 1  # both runs share the scenario's input table
+    res = batch.run().results()
+    for r, controller in zip(res, ("ptsmc", "pi"), strict=True):
+        assert dict(r.metrics) == dict(simulate(sc, controller).metrics)
+
+
+def test_signals_needed_are_enough_for_evaluate():
+    sc = load_scenario(ROOT / "scenarios" / "case6b_sine_load.toml")
+    assert "T_L" in signals_needed(sc) and "T_L" not in signals_needed(sc, with_load=False)
+    res = simulate(sc, "ptasmsc-v2")
+    only = {k: res.series[k] for k in ("t", *signals_needed(sc))}
+    assert evaluate(sc, only) == dict(res.metrics)
+
+
+def test_run_local_runs_kernels_on_a_worker_and_keeps_batch_order(monkeypatch, tmp_path):
+    import host.sweep.batch as batch
+    from host.sweep.engine import run_local
+    from host.sweep.run import SweepSpec, run_rows
+    from host.sweep.space import Space
+
+    threads: list[str] = []
+    real = batch.run_drives
+
+    def spy(*args):
+        threads.append(threading.current_thread().name)
+        real(*args)
+
+    monkeypatch.setattr(batch, "run_drives", spy)
+    spec = SweepSpec(str(ROOT / "scenarios" / "case2_step.toml"), ("ptsmc",),
+                     Space.from_options(["J=uniform:0.5:1.5"], [], 5, 4))
+    got: list[list[int]] = []
+    run_local(spec, lambda rows: got.append([r["run"] for r in rows]), jobs=1, batch_size=2)
+    assert got == [[0, 1], [2, 3], [4]]
+    assert threads and all(name.startswith("sweep-kernel") for name in threads)
+    assert run_rows(spec, [2, 3]) == run_rows(spec, [2, 3])
