@@ -11,7 +11,7 @@ parallel over numba's threads), and each run's metrics come from the same
 
 Memory: the batch keeps only what ``evaluate`` reads, the signals its metrics need
 (:func:`host.analysis.evaluate.signals_needed`) at the ticks inside the scenario's metric windows, e.g.
-16 runs of Case 2: 16 × 6 signals × 6000 ticks × 8 B = 4.6 MB; it is dropped once the metrics are computed.
+16 runs of Case 2 (t, ω*, ω, i_q): 16 × 4 × 6000 ticks × 8 B = 3.1 MB; it is dropped once the metrics are computed.
 
 A batch is prepared (:class:`Batch`, Python), run (:meth:`Batch.run`, compiled; the GIL is released while
 the ticks run) and evaluated (:meth:`Batch.results`, Python) in three steps, so that a caller can overlap

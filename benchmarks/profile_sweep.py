@@ -1,0 +1,77 @@
+"""Where a sweep's time goes (issue 13): CPU time per run of each step, and a cProfile of ``run_local``.
+
+    .venv/bin/python benchmarks/profile_sweep.py [--runs 1000] [--batch-size 16] [--jobs 2] [--top 25]
+
+1. Steps, one after the other, for ``--runs`` Case 2 runs (ptasmsc-v2, J 0.5-1.5×, R_s 0.5-2×,
+   psi_f 0.8-1.2×): set-up (drawing the inputs, settings, drives, input tables: ``RowsBatch(...)``), the
+   compiled ticks (``.run()``), and the metrics (``.rows()``). Each as CPU ms per run of this process
+   (all threads), which a loaded machine disturbs less than wall time.
+2. cProfile of ``run_local`` (the pipeline) for the same runs, sorted by own time. cProfile sees only the
+   calling thread: the compiled ticks run on the pipeline's worker thread and show up as waiting on
+   ``Future.result``. The top functions are printed.
+
+Prints figures; checks nothing. Also prints the load average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+CASE2 = REPO / "scenarios" / "case2_step.toml"
+VARY = ["J=uniform:0.5:1.5", "R_s=uniform:0.5:2", "psi_f=uniform:0.8:1.2"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--batch-size", type=int, default=16)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--top", type=int, default=25)
+    args = ap.parse_args()
+
+    import numba
+
+    from host.sweep.engine import batches, run_local
+    from host.sweep.run import RowsBatch, SweepSpec
+    from host.sweep.space import Space
+
+    numba.set_num_threads(args.jobs)
+    spec = SweepSpec(str(CASE2), ("ptasmsc-v2",), Space.from_options(VARY, [], args.runs, 1))
+    RowsBatch(spec, range(min(args.runs, 2 * args.jobs))).run().rows()  # warm-up: kernel cache, imports
+    load = os.getloadavg()[0]
+    setup = ticks = metrics = 0.0
+    for b in batches(spec.n_rows, args.batch_size):
+        c0 = time.process_time()
+        rb = RowsBatch(spec, b)
+        c1 = time.process_time()
+        rb.run()
+        c2 = time.process_time()
+        rb.rows()
+        c3 = time.process_time()
+        setup, ticks, metrics = setup + c1 - c0, ticks + c2 - c1, metrics + c3 - c2
+    per = 1e3 / spec.n_rows
+    print(f"{spec.n_rows} Case 2 runs, {args.jobs} threads, batches of {args.batch_size}; "
+          f"load average {load:.1f} -> {os.getloadavg()[0]:.1f}")
+    print(f"  CPU ms per run: set-up {setup * per:.3f}, compiled ticks {ticks * per:.3f} "
+          f"({ticks / spec.n_rows / 6000 * 1e6:.3f} µs per tick), metrics {metrics * per:.3f}; "
+          f"total {(setup + ticks + metrics) * per:.3f}")
+
+    prof = cProfile.Profile()
+    t0, c0 = time.perf_counter(), time.process_time()
+    prof.enable()
+    run_local(spec, lambda rows: None, args.jobs, args.batch_size)
+    prof.disable()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"  run_local under cProfile: {wall:.2f} s wall, {cpu:.2f} s CPU "
+          f"({spec.n_rows * 0.6 / wall:.0f} drive-s/s)")
+    pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
+
+
+if __name__ == "__main__":
+    main()
