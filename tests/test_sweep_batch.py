@@ -153,3 +153,19 @@ def test_run_local_runs_kernels_on_a_worker_and_keeps_batch_order(monkeypatch, t
     assert got == [[0, 1], [2, 3], [4]]
     assert threads and all(name.startswith("sweep-kernel") for name in threads)
     assert run_rows(spec, [2, 3]) == run_rows(spec, [2, 3])
+
+
+def test_mixed_batch_each_run_is_its_own_simulate_and_bad_settings_are_errors():
+    from host.sweep.batch import simulate_batch
+
+    case2 = load_scenario(ROOT / "scenarios" / "case2_step.toml")
+    case4 = load_scenario(ROOT / "scenarios" / "case4_load_step.toml")
+    case2 = replace(case2, duration_s=0.2, windows=(replace(case2.windows[0], t_end_s=0.2),))
+    items = [(case2, "ptsmc", {}), (case4, "pi", {"encoder_counts": 4096}), (case2, "ptsmc", {"adc_bits": -1}),
+             (case2, "pi", {}), (case2, "ptsmc", {"adc_bits": -1})]
+    res = simulate_batch(items)
+    for k in (0, 1, 3):
+        sc, controller, overrides = items[k]
+        assert dict(res[k].metrics) == dict(simulate(sc, controller, overrides).metrics), k
+    for k in (2, 4):  # the same bad setting twice: the cached error is reported for both
+        assert res[k].metrics is None and "adc_bits" in res[k].error and not res[k].diverged
