@@ -63,15 +63,19 @@ def _clean(value: float | None) -> float | None:
 
 def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> dict[str, float | None]:
     t_all = s["t"]
-    sel = (t_all >= w.t_start_s - _WINDOW_TOL) & (t_all <= w.t_end_s + _WINDOW_TOL)
-    if sel.sum() < 2:
-        return dict.fromkeys(w.metrics)
+    # t is strictly increasing (_series), so the samples with t_start - tol <= t <= t_end + tol are one
+    # contiguous range: slice views instead of masked copies (the same samples)
+    sel = slice(int(np.searchsorted(t_all, w.t_start_s - _WINDOW_TOL, side="left")),
+                int(np.searchsorted(t_all, w.t_end_s + _WINDOW_TOL, side="right")))
     t = t_all[sel]
+    if t.size < 2:
+        return dict.fromkeys(w.metrics)
+    cut: dict[str, np.ndarray] = {}
 
     def sig(name: str) -> np.ndarray:
-        if name == "T_L" and "T_L" not in s:
-            return _scenario.load_torque(sc, t)
-        return s[name][sel]
+        if name not in cut:
+            cut[name] = _scenario.load_torque(sc, t) if name == "T_L" and "T_L" not in s else s[name][sel]
+        return cut[name]
 
     ev = w.event_t_s
     calc: dict[str, Callable[[], float | None]] = {
@@ -108,6 +112,18 @@ def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> 
     return {key: _clean(calc[key]()) if key in calc else None for key in w.metrics}
 
 
+def signals_needed(sc: Scenario, with_load: bool = True) -> tuple[str, ...]:
+    """The signals besides ``t`` that :func:`evaluate` reads for scenario sc, sorted.
+
+    ``T_L`` is read for the phase lag only if the series has it (``with_load``); else the scenario's
+    load profile stands in. Samples outside the scenario's windows are never read.
+    """
+    needed = {name for w in sc.windows for key in w.metrics for name in _NEEDS[key]}
+    if with_load and any(w.event == "sine_load" and "phase_lag_deg" in w.metrics for w in sc.windows):
+        needed.add("T_L")
+    return tuple(sorted(needed))
+
+
 def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
     """All :data:`~host.analysis.metrics.METRIC_KEYS` for one run of scenario sc.
 
@@ -124,9 +140,7 @@ def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
         A signal that a requested metric needs is missing, has the wrong length, or ``t`` is not
         increasing.
     """
-    needed = {name for w in sc.windows for key in w.metrics for name in _NEEDS[key]}
-    if any(w.event == "sine_load" and "phase_lag_deg" in w.metrics for w in sc.windows) and "T_L" in ts:
-        needed.add("T_L")
+    needed = set(signals_needed(sc, with_load="T_L" in ts))
     series = _series(ts, needed)
     result: dict[str, float | None] = dict.fromkeys(m.METRIC_KEYS)
     for w in sc.windows:
