@@ -79,13 +79,23 @@ _use_versioned_cache()
 
 def jit(fn: _Fn) -> _Fn:
     """Compile ``fn`` in nopython mode, cached on disk when possible, with numpy's floating-point error model."""
+    return _compile(fn)
+
+
+def jit_parallel(fn: _Fn) -> _Fn:
+    """:func:`jit` plus ``parallel`` (``numba.prange`` over cores) and ``nogil`` (the caller's other threads
+    run while it does): for kernels that run many drives at once (firmware_sim.mcu.batch)."""
+    return _compile(fn, parallel=True, nogil=True)
+
+
+def _compile(fn: _Fn, **extra: bool) -> _Fn:
     try:
-        return numba.njit(cache=True, **_OPTIONS)(fn)  # type: ignore[return-value]
+        return numba.njit(cache=True, **_OPTIONS, **extra)(fn)  # type: ignore[return-value]
     except RuntimeError as exc:  # "cannot cache function ...: no locator available for file ..."
         if "cannot cache" not in str(exc):
             raise
         if not _warned:
             _warned.append(str(exc))
             warnings.warn(f"numba cannot cache compiled code here ({exc}); compiling without a cache "
-                          "(set NUMBA_CACHE_DIR to a writable folder to cache)", NumbaCacheWarning, stacklevel=2)
-        return numba.njit(cache=False, **_OPTIONS)(fn)  # type: ignore[return-value]
+                          "(set NUMBA_CACHE_DIR to a writable folder to cache)", NumbaCacheWarning, stacklevel=3)
+        return numba.njit(cache=False, **_OPTIONS, **extra)(fn)  # type: ignore[return-value]

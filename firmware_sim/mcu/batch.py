@@ -42,7 +42,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 import numba
 import numpy as np
 
-from firmware_sim._jit import _OPTIONS
+from firmware_sim._jit import jit_parallel
 from firmware_sim.mcu.layout import LOG_COLUMNS
 from firmware_sim.mcu.tick import run_ticks
 
@@ -52,17 +52,7 @@ CHUNK_TICKS = 256
 _N_LOG = len(LOG_COLUMNS)
 
 
-def _njit(fn):
-    """numba.njit with the project's options, parallel and nogil; cached where the project's cache is."""
-    try:
-        return numba.njit(cache=True, parallel=True, nogil=True, **_OPTIONS)(fn)
-    except RuntimeError as exc:  # no writable cache locator: firmware_sim._jit has warned already
-        if "cannot cache" not in str(exc):
-            raise
-        return numba.njit(cache=False, parallel=True, nogil=True, **_OPTIONS)(fn)
-
-
-@_njit
+@jit_parallel
 def run_batch(a, b, records, tables, which, dest, columns, out, done):
     """Advance every live drive of ``records`` (shape (B,)) from tick a to tick b.
 
