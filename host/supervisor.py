@@ -105,6 +105,16 @@ class SupervisorCfg:
     """Wall seconds to wait for a SYNC answer or a state change before giving up."""
     stop_timeout_s: float = 2.0
     """Drive seconds allowed for the quick stop at the end."""
+    max_sync_slices: int = 50
+    """Most slices one lockstep ``BenchSync`` covers while the host has nothing to send in between
+    (1: one SYNC per slice, the log of before). Used only on a bus whose frames name their slice
+    (``slice_stamps``: the embedded lockstep link), so every frame keeps the time stamp of a
+    one-slice-per-SYNC run; on any other bus a SYNC covers one slice."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.max_sync_slices <= 0xFFFF // max(1, self.slice_ticks):
+            raise HostError(f"max_sync_slices must be 1..{0xFFFF // max(1, self.slice_ticks)} (BenchSync.Ticks is "
+                            f"16 bits), got {self.max_sync_slices}")
 
     @property
     def slice_ticks(self) -> int:
@@ -197,6 +207,10 @@ class Supervisor:
         self._silent = False
         self._synced = False
         self._rx_errors_base: dict[str, int] | None = None
+        self._slice_stamps = self.cfg.pacing == "lockstep" and getattr(bus, "slice_stamps", False) is True
+        self.sync_slices = self.cfg.max_sync_slices if self._slice_stamps else 1
+        """Most slices per SYNC on this bus (see :attr:`SupervisorCfg.max_sync_slices`)."""
+        self._state_stamp: float | None = None
 
     # --- logging and sending --------------------------------------------------------------------
     def _stamp(self) -> float:
@@ -246,7 +260,10 @@ class Supervisor:
             return None
         if decoded.name == "Heartbeat":
             self.heartbeat = decoded.signals
-            self.state = State(int(decoded.signals["State"]))
+            state = State(int(decoded.signals["State"]))
+            if state != self.state:
+                self._state_stamp = timestamp
+            self.state = state
             self.fault_code = int(decoded.signals["FaultCode"])
             if self._rx_errors_base is None:
                 self._rx_errors_base = self.rx_error_counts()
@@ -259,8 +276,10 @@ class Supervisor:
     def advance(self, slices: int = 1) -> None:
         """Let ``slices`` slices of drive time pass: SYNC in lockstep, sleep (receiving) in real time."""
         if self.cfg.pacing == "lockstep":
-            for _ in range(slices):
-                self._sync()
+            while slices > 0:
+                covered = min(slices, self.sync_slices)
+                self._sync(covered)
+                slices -= covered
         else:  # absolute deadlines, so per-slice overhead does not accumulate as drift
             now = time.monotonic()
             if self._rt_deadline is None or now - self._rt_deadline > 0.1:
@@ -278,35 +297,48 @@ class Supervisor:
             self._take(msg, msg.timestamp or time.time(), self._decode(msg))
             msg = self.bus.recv(timeout=0.0)
 
-    def _sync(self) -> None:
-        """One lockstep slice: SYNC, then every frame up to its BenchSyncDone.
+    def _sync(self, slices: int = 1) -> None:
+        """``slices`` lockstep slices: one SYNC, then every frame up to its BenchSyncDone.
 
-        Received frames are stamped with the drive time of the next BenchSyncDone (the end of the
-        slice they belong to, from the drive's own clock), so a late answer to an earlier, interrupted
-        SYNC keeps its own time. Whatever ends the wait (an answer, a time-out, a signal), every frame
-        received is logged.
+        Received frames are stamped with the drive time at the end of the slice they belong to: on a
+        bus whose frames name their slice (``slice_stamps``) that slice's end, otherwise that of the next
+        BenchSyncDone (from the drive's own clock: a SYNC then covers one slice), so a late answer to an
+        earlier, interrupted SYNC keeps its own time. Whatever ends the wait (an answer, a time-out, a
+        signal), every frame received is logged.
         """
         self._seq = (self._seq + 1) & 0xFFFF
-        self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
+        ticks = slices * self.cfg.slice_ticks
+        self.send("BenchSync", Ticks=ticks, Sequence=self._seq)
+        bus = self.bus
+        tagged = self._slice_stamps
+        epoch = self.epoch
         pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         # the session's first SYNC may be an E2E counter jump for a drive that served another session:
         # rejected, after which the drive resynchronises; it is sent once more if no answer comes soon
         resend_at = time.monotonic() + FIRST_SYNC_RESEND_S if not self._synced else None
+        sync_done_id = self.codec.frame_id("BenchSyncDone")
         try:
             while True:
-                wait = deadline if resend_at is None else min(deadline, resend_at)
-                msg = self.bus.recv(timeout=max(0.0, wait - time.monotonic()))
+                msg = bus.recv(timeout=0.0)  # in lockstep on the link the answers are already waiting
+                if msg is None:
+                    wait = deadline if resend_at is None else min(deadline, resend_at)
+                    msg = bus.recv(timeout=max(0.0, wait - time.monotonic()))
                 if msg is None and resend_at is not None and time.monotonic() < deadline:
                     resend_at = None
-                    self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
+                    self.send("BenchSync", Ticks=ticks, Sequence=self._seq)
                     continue
                 if msg is None:
                     self._silent = True
                     raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
                                     f"{self.cfg.reply_timeout_s:g} s: is it running with --pacing lockstep?")
+                slice_end_us = bus.last_slice_end_us if tagged else None  # type: ignore[attr-defined]
+                if slice_end_us is not None:  # its slice has ended: log it now, with that slice's end
+                    self._take(msg, epoch + float(slice_end_us) * 1e-6, self._decode(msg))
+                    continue
                 decoded = self._decode(msg)
-                if isinstance(decoded, Decoded) and decoded.name == "BenchSyncDone":
+                if msg.arbitration_id == sync_done_id and isinstance(decoded, Decoded) \
+                        and decoded.name == "BenchSyncDone":
                     self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
                     stamp = self._stamp()
                     for m, d in pending:
@@ -473,34 +505,57 @@ class Supervisor:
         amps = dict(sc.cogging.amplitudes_nm) if sc.cogging is not None else {}
         self.send("BenchCogging", Harmonic6Amp=amps.get(6, 0.0), Harmonic12Amp=amps.get(12, 0.0))
         ref, rate, load, sine_k = profile.ref.tolist(), profile.rate.tolist(), profile.load.tolist(), profile.sine_k
+        shifts = profile.shifts
+        # Slices run in runs of up to sync_slices per SYNC: a run ends before a slice at whose start the
+        # host sends something, so every host frame goes out at the same drive time as with one SYNC per
+        # slice, and the drive's frames are the same (stamped with their own slice's end).
+        most = self.sync_slices
+        ahead = 0  # slices from k - ahead to k - 1 not yet run
         for k in range(n):
             setpoint = (ref[k], int(rate[k]))
-            if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
+            send_setpoint = setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint
+            send_command = k - last_command_k >= per_command
+            send_load = load[k] != last_load or k == sine_k
+            shift = shifts.get(k)
+            if ahead and (ahead == most or send_setpoint or send_command or send_load or shift is not None):
+                self._play_slices(k - ahead, ahead, progress)
+                ahead = 0
+            if send_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
                 last_setpoint, last_setpoint_k = setpoint, k
-            if k - last_command_k >= per_command:
+            if send_command:
                 self.send("Command", Controlword=int(Controlword.ENABLE_OPERATION))
                 last_command_k = k
-            if load[k] != last_load or k == sine_k:
+            if send_load:
                 sine = sc.sine_load if sc.sine_load is not None and k >= sine_k else None
                 self.send("BenchLoad", LoadTorque=load[k],
                           SineAmplitude=sine.amplitude_nm if sine else 0.0,
                           SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                           SinePhaseReset=int(k == sine_k))
                 last_load = load[k]
-            shift = profile.shifts.get(k)
             if shift is not None:
                 s = shift
                 self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f,  # type: ignore[attr-defined]
                           JFactor=s.J, BFactor=s.B)  # type: ignore[attr-defined]
-            self.advance(1)
-            if progress is not None:
-                progress.update(1)  # type: ignore[attr-defined]
-            if self.state is not None and self.state != State.OPERATION_ENABLED:
-                raise HostError(f"the drive left operation enabled at t = {k * self.cfg.slice_s:.3f} s: "
-                                f"{self._state_text()}")
-            self.check_refusals()
+            ahead += 1
+        if ahead:
+            self._play_slices(n - ahead, ahead, progress)
         return t0
+
+    def _play_slices(self, first: int, count: int, progress: object | None) -> None:
+        """Run slices ``first`` .. ``first + count - 1`` of the play (one SYNC on a slice-stamped bus), then
+        check that the drive stayed in operation enabled and took every frame of the host."""
+        self._state_stamp = None
+        self.advance(count)
+        if progress is not None:
+            progress.update(count)  # type: ignore[attr-defined]
+        if self.state is not None and self.state != State.OPERATION_ENABLED:
+            k = first + count - 1
+            if self._state_stamp is not None and self.t0 is not None:  # the slice that reported the change
+                k = min(k, max(first, int(round((self._state_stamp - self.t0) / self.cfg.slice_s)) - 1))
+            raise HostError(f"the drive left operation enabled at t = {k * self.cfg.slice_s:.3f} s: "
+                            f"{self._state_text()}")
+        self.check_refusals()
 
     def bring_down(self) -> None:
         """Quick stop (ramp to standstill), then disable voltage. Safe to call more than once.

@@ -25,9 +25,9 @@ EPOCH = 1_700_000_000.0
 MCU_STATUS = "034"  # node 1's McuStatus: tick execution times of this machine, compared by id only
 
 
-def _play(bus: can.BusABC, log: Path, scenario: str, controller: str) -> None:
+def _play(bus: can.BusABC, log: Path, scenario: str, controller: str, cfg: SupervisorCfg | None = None) -> None:
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml")
-    sup = Supervisor(bus, log, SupervisorCfg())
+    sup = Supervisor(bus, log, cfg or SupervisorCfg())
     sup.epoch = EPOCH
     try:
         sup.bring_up(controller)
@@ -59,12 +59,16 @@ def _threaded_virtual_run(log: Path, scenario: str, controller: str) -> None:
         node_bus.shutdown()
 
 
-def _frames(log: Path) -> list[tuple[str, str, str]]:
+SYNC_IDS = ("1BE08021", "1BE08022")  # node 1's BenchSync and BenchSyncDone
+
+
+def _frames(log: Path, syncs: bool = True) -> list[tuple[str, str, str]]:
     out = []
     for line in log.read_text().splitlines():
         stamp, _, frame = line.split()[:3]
         fid, data = frame.split("#", 1)
-        out.append((stamp, fid, "" if fid == MCU_STATUS else data))
+        if syncs or fid not in SYNC_IDS:
+            out.append((stamp, fid, "" if fid == MCU_STATUS else data))
     return out
 
 
@@ -72,11 +76,14 @@ def _frames(log: Path) -> list[tuple[str, str, str]]:
 def test_link_logs_the_same_frames_as_the_threaded_virtual_bus(tmp_path, scenario, controller):
     _threaded_virtual_run(tmp_path / "old.log", scenario, controller)
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml")
-    with EmbeddedDrive(drive_cfg_for(sc), controller=controller) as emb:
-        _play(emb.host_bus, tmp_path / "new.log", scenario, controller)
+    with EmbeddedDrive(drive_cfg_for(sc), controller=controller) as emb:  # one SYNC per slice, as the old path
+        _play(emb.host_bus, tmp_path / "new.log", scenario, controller, SupervisorCfg(max_sync_slices=1))
     old, new = _frames(tmp_path / "old.log"), _frames(tmp_path / "new.log")
     assert len(old) > 3000
     assert new == old  # time stamp, id and data of every frame (McuStatus data aside)
+    with EmbeddedDrive(drive_cfg_for(sc), controller=controller) as emb:  # the default: several slices per SYNC
+        _play(emb.host_bus, tmp_path / "many.log", scenario, controller)
+    assert _frames(tmp_path / "many.log", syncs=False) == _frames(tmp_path / "old.log", syncs=False)
 
 
 def test_both_ends_are_python_can_buses_and_every_frame_passes_send_and_recv():

@@ -199,9 +199,12 @@ def test_the_log_holds_every_frame_of_both_directions(can_runs):
     last_done = len(names) - 1 - names[::-1].index("BenchSyncDone")
     assert [key(m) for m in drive] == [key(m) for m in run["node_tx"][:last_done + 1]]
     assert set(names[last_done + 1:]) <= {"Heartbeat"}  # the idle and exit heartbeats of the node
-    # time stamps are drive time: the host's SYNC frames are one slice apart
-    syncs = np.array([m.timestamp for m in host if codec.decode(m, e2e=False).name == "BenchSync"])
-    assert np.diff(syncs) == pytest.approx(0.001, abs=2e-6)
+    # time stamps are drive time: the host's SYNC frames are as far apart as the ticks the earlier one ran
+    syncs = [codec.decode(m, e2e=False) for m in host if codec.decode(m, e2e=False).name == "BenchSync"]
+    stamps = np.array([m.timestamp for m in host if codec.decode(m, e2e=False).name == "BenchSync"])
+    ticks = np.array([d.signals["Ticks"] for d in syncs])
+    assert np.diff(stamps) == pytest.approx(ticks[:-1] / 10_000, abs=2e-6)
+    assert set(ticks) <= {10 * k for k in range(1, 51)}  # whole 1 ms slices, at most 50 per SYNC
 
 
 def test_the_log_time_stamps_give_the_dbc_cycle_times(can_runs):

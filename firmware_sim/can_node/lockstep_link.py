@@ -16,6 +16,12 @@ saves over python-can's ``virtual`` bus between two threads:
   receiver). Both senders build a fresh ``Message`` per frame and never touch it after ``send``; the
   receiving end stamps it as ``virtual`` does (``timestamp`` = wall time, ``channel``, ``is_rx``).
 
+- **Each drive frame names its slice.** After each slice the link marks the frames the drive has
+  sent since the previous mark (during the slice, or while it handled host frames before it) with
+  the drive time at the slice's end; reading a frame on the host end sets
+  :attr:`_HostEnd.last_slice_end_us`. A host can therefore let one ``BenchSync`` cover several slices
+  and still stamp every frame as a one-slice-per-SYNC host does (:class:`~host.supervisor.Supervisor`).
+
 No wall-clock work: no idle heartbeat and no stall trip (the host is this process: when it stops,
 the drive stops with it). Drive time advances only by the host's SYNCs, as in any lockstep run.
 """
@@ -51,7 +57,10 @@ class _End(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._check_open()
-        return (self.inbox.popleft() if self.inbox else None), False
+        return (self._pop() if self.inbox else None), False
+
+    def _pop(self) -> can.Message:
+        return self.inbox.popleft()
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next waiting frame that passes the filters. The other end sends only when some thread
@@ -61,7 +70,7 @@ class _End(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             while self.inbox:
-                msg = self.inbox.popleft()
+                msg = self._pop()
                 if self._matches_filters(msg):
                     return msg
             left = None if deadline is None else deadline - time.monotonic()
@@ -100,6 +109,40 @@ _DEFERRED_SIGNALS = frozenset(getattr(signal, name) for name in ("SIGINT", "SIGT
 
 
 class _HostEnd(_End):
+    """The host's end; besides the frames, it knows the slice each of the drive's frames belongs to."""
+
+    slice_stamps = True
+    """Frames read here name their slice (:attr:`last_slice_end_us`); a host may SYNC several slices at once."""
+
+    def __init__(self, link: LockstepLink, name: str, **kwargs: Any) -> None:
+        super().__init__(link, name, **kwargs)
+        self._arrived_total = 0  # frames ever queued here
+        self._read_total = 0  # frames ever taken out
+        self._marks: deque[tuple[int, int]] = deque()
+        """(n, t): the queued frames before the n-th not covered by an earlier mark ended at drive time t (µs)."""
+        self.last_slice_end_us: int | None = None
+        """Drive time (µs) at the end of the slice of the frame read last; None: its slice has not ended yet
+        (a frame the drive sent after its last slice, such as ``BenchSyncDone``)."""
+
+    def _deliver(self, msg: can.Message) -> None:
+        self._arrived_total += 1
+        super()._deliver(msg)
+
+    def _pop(self) -> can.Message:
+        index = self._read_total
+        self._read_total = index + 1
+        marks = self._marks
+        while marks and marks[0][0] <= index:
+            marks.popleft()
+        self.last_slice_end_us = marks[0][1] if marks else None
+        return self.inbox.popleft()
+
+    def mark_slice_end(self, time_us: int) -> None:
+        """A slice of the drive ended at ``time_us``: the frames queued since the last mark belong to it."""
+        n = self._arrived_total
+        if n > (self._marks[-1][0] if self._marks else self._read_total):
+            self._marks.append((n, time_us))
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_open()
         stepper = self._link.stepper
@@ -143,7 +186,8 @@ class LockstepLink:
         """Deliver the host's frames to ``face`` (whose ``bus`` must be :attr:`drive`)."""
         if face.bus is not self.drive:
             raise ValueError("the face must send on the link's drive end")
-        self.stepper = LockstepStepper(face)
+        host, core = self.host, face.core
+        self.stepper = LockstepStepper(face, after_slice=lambda: host.mark_slice_end(core.time_us))
 
     def shutdown(self) -> None:
         self.stepper = None

@@ -31,6 +31,7 @@ import gc
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -139,10 +140,12 @@ def serve(face: Face, pacing: PacingCfg, stop: threading.Event) -> None:
         face.shutdown()
 
 
-def run_request(face: Face, request: SyncRequest) -> None:
-    """Run the whole slices of a lockstep request and answer it."""
+def run_request(face: Face, request: SyncRequest, after_slice: Callable[[], None] | None = None) -> None:
+    """Run the whole slices of a lockstep request and answer it; ``after_slice()`` after each slice."""
     for _ in range(request.ticks // face.core.slice_ticks):
         _guarded_slice(face)
+        if after_slice is not None:
+            after_slice()
     face.answer_sync(request)
 
 
@@ -154,17 +157,21 @@ class LockstepStepper:
     Each frame goes through the acceptance filter and the receive FIFO and is serviced at once, and a
     SYNC runs its slices before :meth:`deliver` returns: the same frames in the same order as the
     threaded loop of :func:`serve`, which services each frame as it arrives too.
+
+    ``after_slice()``, if given, is called after each slice (the link marks there which slice the
+    drive's frames so far belong to).
     """
 
-    def __init__(self, face: Face) -> None:
+    def __init__(self, face: Face, after_slice: Callable[[], None] | None = None) -> None:
         self.face = face
         self._fifo = RxFifo(face)
+        self._after_slice = after_slice
 
     def deliver(self, msg: can.Message) -> None:
         self._fifo.push(msg)
         request = self._fifo.service()
         if request is not None:
-            run_request(self.face, request)
+            run_request(self.face, request, self._after_slice)
 
 
 def _guarded_slice(face: Face) -> None:

@@ -66,6 +66,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default out/<scenario>/<controller>-can, or out/<scenario>/can for several)")
     add_set_option(p)
+    p.add_argument("--sync-slices", type=int, default=50, metavar="N",
+                   help="embedded lockstep: at most N 1 ms slices per BenchSync while the host sends nothing in "
+                        "between (default 50; 1: one SYNC per slice, as before; the other frames are the same)")
     p.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     p.set_defaults(func=_do_run)
 
@@ -89,6 +92,8 @@ def _do_run(args: argparse.Namespace) -> int:
         raise UsageError("give both -i/--interface and -c/--channel, or neither for the embedded drive")
     if args.interface is None and args.pacing != "lockstep":
         raise UsageError("argument --pacing: the embedded drive runs in lockstep; use -i/-c for real-time pacing")
+    if not 1 <= args.sync_slices <= 6553:
+        raise UsageError(f"argument --sync-slices: must be 1..6553, got {args.sync_slices}")
     sc = load_scenario(find_scenario(args.scenario))
     cli = command_line_settings(args.settings, {"gains": ("--gains", args.gains),
                                                 "tick_hz": ("--tick-hz", args.tick_hz)})
@@ -161,7 +166,11 @@ def _run_one(args: argparse.Namespace, sc: Scenario, settings: Settings, control
     from host.embedded import EmbeddedDrive
     from host.supervisor import Supervisor, SupervisorCfg
 
-    cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=settings.cfg.tick_hz)
+    try:
+        cfg = SupervisorCfg(pacing=args.pacing, node_id=args.node_id, tick_hz=settings.cfg.tick_hz,
+                            max_sync_slices=args.sync_slices)
+    except HostError as exc:
+        raise UsageError(f"argument --sync-slices: {exc}") from None
     with ExitStack() as stack:
         if args.interface is None:
             embedded = stack.enter_context(EmbeddedDrive(settings.cfg, node_id=args.node_id, controller=controller))
