@@ -25,8 +25,9 @@ import can
 import numpy as np
 
 from firmware_sim.can_node.cia402 import Controlword, State
-from firmware_sim.can_node.database import Codec, Decoded, FrameError
+from firmware_sim.can_node.database import Codec, FrameError
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
+from host.canlog_writer import FrameLog
 from host.errors import HostError
 from host.limits import check_drive_limits
 from host.scenario import Scenario
@@ -42,6 +43,10 @@ READBACK = {"current_limit_a": 0x0001, "speed_limit_rad_s": 0x0004, "tick_hz": 0
 
 FIRST_SYNC_RESEND_S = 0.5
 """Wall seconds after which the first SYNC of a session, unanswered, is sent once more."""
+
+
+Received = tuple[str, dict[str, float | int]]
+"""A frame of the drive as the host reads it: (message name, signals), from :meth:`Codec.decode_signals`."""
 
 
 class LogWriteError(HostError):
@@ -184,6 +189,7 @@ class Supervisor:
         self.log_path = Path(log_path)
         check_log_suffix(self.log_path)
         self._writer = open_frame_log(self.log_path, log_channel)
+        self._frames = FrameLog(self._writer, log_channel)
         self._log_channel = log_channel
         self._own = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                      if "Host" in m.senders}
@@ -217,13 +223,10 @@ class Supervisor:
         return self.epoch + self.drive_time_s if self.cfg.pacing == "lockstep" else time.time()
 
     def _log(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
-        entry = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                            data=msg.data, is_rx=is_rx, channel=self._log_channel)
         if self.log_error is not None:
             return  # logging failed earlier: keep driving (bring-down must complete), stop writing
         try:
-            self._writer.on_message_received(entry)
+            self._frames.write(msg, timestamp, is_rx)
         except OSError as exc:
             self.log_error = exc
             raise LogWriteError(f"{self.log_path}: cannot write the log: {exc}") from None
@@ -240,11 +243,14 @@ class Supervisor:
             raise HostError(f'cannot send "{name}" on the bus: {exc}') from None
         self._log(msg, self._stamp(), is_rx=False)
 
-    def _decode(self, msg: can.Message) -> Decoded | FrameError | None:
+    def _decode(self, msg: can.Message) -> Received | FrameError | None:
         """Decode a received frame once (no E2E check: the host only reads the drive's frames)."""
-        return self.codec.decode_or_error(msg, e2e=False)
+        try:
+            return self.codec.decode_signals(msg)
+        except FrameError as exc:
+            return exc
 
-    def _take(self, msg: can.Message, timestamp: float, decoded: Decoded | FrameError | None) -> str | None:
+    def _take(self, msg: can.Message, timestamp: float, decoded: Received | FrameError | None) -> str | None:
         """Log a received frame (decoded by :meth:`_decode`) and track the drive's state; returns its name."""
         if isinstance(decoded, FrameError):
             if decoded.name in self._own:
@@ -252,25 +258,27 @@ class Supervisor:
             self.rx_undecodable += 1
             self._log(msg, timestamp, is_rx=True)
             return None
-        if decoded is not None and decoded.name in self._own:
+        if decoded is None:
+            self._log(msg, timestamp, is_rx=True)
+            self.frames_received += 1
+            return None
+        name, signals = decoded
+        if name in self._own:
             return None  # our own frame echoed back (udp_multicast does this)
         self._log(msg, timestamp, is_rx=True)
         self.frames_received += 1
-        if decoded is None:
-            return None
-        if decoded.name == "Heartbeat":
-            self.heartbeat = decoded.signals
-            state = State(int(decoded.signals["State"]))
+        if name == "Heartbeat":
+            self.heartbeat = signals
+            state = State(int(signals["State"]))
             if state != self.state:
                 self._state_stamp = timestamp
             self.state = state
-            self.fault_code = int(decoded.signals["FaultCode"])
+            self.fault_code = int(signals["FaultCode"])
             if self._rx_errors_base is None:
                 self._rx_errors_base = self.rx_error_counts()
-        elif decoded.name == "ParamResponse":
-            self.param_replies[int(decoded.signals["Index"])] = (int(decoded.signals["Status"]),
-                                                                 float(decoded.signals["Value"]))
-        return decoded.name
+        elif name == "ParamResponse":
+            self.param_replies[int(signals["Index"])] = (int(signals["Status"]), float(signals["Value"]))
+        return name
 
     # --- advancing time ---------------------------------------------------------------------------
     def advance(self, slices: int = 1) -> None:
@@ -312,7 +320,7 @@ class Supervisor:
         bus = self.bus
         tagged = self._slice_stamps
         epoch = self.epoch
-        pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
+        pending: list[tuple[can.Message, Received | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         # the session's first SYNC may be an E2E counter jump for a drive that served another session:
         # rejected, after which the drive resynchronises; it is sent once more if no answer comes soon
@@ -337,15 +345,16 @@ class Supervisor:
                     self._take(msg, epoch + float(slice_end_us) * 1e-6, self._decode(msg))
                     continue
                 decoded = self._decode(msg)
-                if msg.arbitration_id == sync_done_id and isinstance(decoded, Decoded) \
-                        and decoded.name == "BenchSyncDone":
-                    self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
+                if msg.arbitration_id == sync_done_id and isinstance(decoded, tuple) \
+                        and decoded[0] == "BenchSyncDone":
+                    done = decoded[1]
+                    self.drive_time_s = float(done["DriveTimeUs"]) * 1e-6  # the drive's own clock
                     stamp = self._stamp()
                     for m, d in pending:
                         self._take(m, stamp, d)
                     pending.clear()
                     self._take(msg, stamp, decoded)
-                    if int(decoded.signals["Sequence"]) == self._seq:
+                    if int(done["Sequence"]) == self._seq:
                         self._synced = True
                         return
                 else:

@@ -244,56 +244,85 @@ class _Field:
     to_scaled: Callable[..., int | float]
 
 
+def _to_raw_source(f: _Field, conversion: object, value: str, env: dict[str, object]) -> str:
+    """Python expression of cantools' ``numeric_scaled_to_raw`` for ``conversion`` applied to ``value``:
+    the same operations on the same constants as cantools (so the same rounding), inlined for the two
+    plain conversions; any other conversion (value tables ...) calls cantools' own method."""
+    kind = type(conversion)
+    if kind is cantools.database.conversion.IdentityConversion:
+        return value if conversion.is_float else f"round({value})"  # type: ignore[attr-defined]
+    if kind is cantools.database.conversion.LinearConversion:
+        expr = f"({value} - {conversion.offset!r}) / {conversion.scale!r}"  # type: ignore[attr-defined]
+        return expr if conversion.is_float else f"round({expr})"  # type: ignore[attr-defined]
+    env[f"to_raw_{f.name}"] = f.to_raw
+    return f"to_raw_{f.name}({value})"
+
+
+def _to_scaled_source(f: _Field, conversion: object, raw: str, env: dict[str, object]) -> str:
+    """Python expression of cantools' ``raw_to_scaled(raw, decode_choices=False)`` (see :func:`_to_raw_source`)."""
+    kind = type(conversion)
+    if kind is cantools.database.conversion.IdentityConversion:
+        return raw
+    if kind is cantools.database.conversion.LinearConversion:
+        return f"{raw} * {conversion.scale!r} + {conversion.offset!r}"  # type: ignore[attr-defined]
+    env[f"to_scaled_{f.name}"] = f.to_scaled
+    return f"to_scaled_{f.name}({raw}, False)"
+
+
 class _Packer:
     """The payload layout of one message, built once from its cantools definition.
 
     The DBC stays the only source of the layout: start bits, lengths, signedness, float types and the
-    conversions (cantools' own ``numeric_scaled_to_raw`` / ``raw_to_scaled``, so rounding is cantools')
-    all come from the loaded message; only the bit packing is done here, as one integer, instead of by
-    cantools' general (validating, big- and little-endian) codec. ``tests/test_packers.py`` checks it
-    against cantools on every message, on edge and random values.
+    conversions (cantools' own arithmetic on cantools' constants, so rounding is cantools') all come
+    from the loaded message; only the bit packing is done here, as one integer, instead of by
+    cantools' general (validating, big- and little-endian) codec. :meth:`pack` and :meth:`unpack` are
+    generated once per message from those definitions (one straight-line function each, no loop over
+    the signals). ``tests/test_packers.py`` checks them against cantools on every message, on edge and
+    random values.
     """
 
     def __init__(self, message: DbcMessage) -> None:
         self.length = message.length
         fields = []
+        conversions = []
         for s in message.signals:
             if s.byte_order != "little_endian" or s.multiplexer_ids or s.is_multiplexer:
                 raise ValueError(f'signal {s.name} of "{message.name}": only plain little-endian signals')
+            if not s.name.isidentifier():
+                raise ValueError(f'signal {s.name} of "{message.name}": not a Python identifier')
             fmt = None
             if s.is_float:
                 fmt = {32: "<f", 64: "<d"}[s.length]
             fields.append(_Field(s.name, s.start, s.length, s.is_signed, fmt, s.conversion.numeric_scaled_to_raw,
                                  s.conversion.raw_to_scaled))
+            conversions.append(s.conversion)
         self.fields = tuple(fields)
         self.names = frozenset(f.name for f in fields)
-
-    def pack(self, values: Mapping[str, int | float]) -> bytes:
-        """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
-        word = 0
-        for f in self.fields:
-            raw = f.to_raw(values[f.name])
+        env: dict[str, object] = {"struct": struct, "int_from_bytes": int.from_bytes}
+        pack_lines = ["def pack(values):", "    word = 0"]
+        unpack_lines = ["def unpack(data):", "    word = int_from_bytes(data, 'little')"]
+        for i, (f, conversion) in enumerate(zip(fields, conversions, strict=True)):
+            mask = (1 << f.length) - 1
+            raw = _to_raw_source(f, conversion, f"values[{f.name!r}]", env)
             if f.float_format is not None:
-                bits = int.from_bytes(struct.pack(f.float_format, raw), "little")
+                pack_lines.append(f"    word |= int_from_bytes(struct.pack({f.float_format!r}, {raw}), 'little') "
+                                  f"<< {f.shift}")
+                unpack_lines.append(f"    raw = struct.unpack({f.float_format!r}, ((word >> {f.shift}) & {mask})"
+                                    f".to_bytes({f.length // 8}, 'little'))[0]")
             else:
-                bits = int(raw) & ((1 << f.length) - 1)
-            word |= bits << f.shift
-        return word.to_bytes(self.length, "little")
-
-    def unpack(self, data: bytes) -> dict[str, int | float]:
+                pack_lines.append(f"    word |= (int({raw}) & {mask}) << {f.shift}")
+                unpack_lines.append(f"    raw = (word >> {f.shift}) & {mask}")
+                if f.signed:
+                    unpack_lines.append(f"    if raw >> {f.length - 1}:")
+                    unpack_lines.append(f"        raw -= {1 << f.length}")
+            unpack_lines.append(f"    v{i} = {_to_scaled_source(f, conversion, 'raw', env)}")
+        pack_lines.append(f"    return word.to_bytes({self.length}, 'little')")
+        unpack_lines.append("    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}")
+        exec(compile("\n".join(pack_lines + unpack_lines), f"<packer of {message.name}>", "exec"), env)  # noqa: S102
+        self.pack: Callable[[Mapping[str, int | float]], bytes] = env["pack"]  # type: ignore[assignment]
+        """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
+        self.unpack: Callable[[bytes], dict[str, int | float]] = env["unpack"]  # type: ignore[assignment]
         """Physical values of a payload of the message's length (value tables as plain ints)."""
-        word = int.from_bytes(data, "little")
-        out: dict[str, int | float] = {}
-        for f in self.fields:
-            raw = (word >> f.shift) & ((1 << f.length) - 1)
-            if f.float_format is not None:
-                out[f.name] = f.to_scaled(struct.unpack(f.float_format, raw.to_bytes(f.length // 8, "little"))[0],
-                                          False)
-                continue
-            if f.signed and raw >> (f.length - 1):
-                raw -= 1 << f.length
-            out[f.name] = f.to_scaled(raw, False)
-        return out
 
 
 def _packer(message: DbcMessage) -> _Packer | None:
@@ -339,6 +368,8 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
 
 
 _PLAIN_NUMBERS = (int, float)
+_EXTENDED_KEY = 1 << 29
+"""Added to a 29-bit frame id in id-keyed lookups, so a 29-bit id never meets an 11-bit one."""
 
 
 def _plain_in_range(entry: _Entry, values: Mapping[str, object]) -> bool:
@@ -400,6 +431,9 @@ class Codec:
         self._tx_counter: dict[str, int] = {}
         self._checkers: dict[tuple[str, int], E2EReceiver] = {}
         self._frame_ids = {name: frame_id_for(e.message.frame_id, node_id) for name, e in self._by_name.items()}
+        self._by_node_key = {fid | (_EXTENDED_KEY if self._by_name[name].bus == "bench" else 0): self._by_name[name]
+                             for name, fid in self._frame_ids.items()}
+        """This node's messages by frame id (| _EXTENDED_KEY for a 29-bit id): the receive path's lookup."""
 
     @property
     def node_id(self) -> int:
@@ -556,18 +590,38 @@ class Codec:
         :raises FrameError: with ``kind`` ``"unknown"``, ``"length"``, ``"crc"``, ``"counter"`` or
             ``"range"`` (and ``"format"`` for CAN FD and remote frames).
         """
-        found = self._classify(msg)
-        if found is None:
+        parts = self._decode_parts(msg, e2e)
+        if parts is None:
             return None
-        entry, fid = found
+        entry, fid, data, signals, status = parts
+        return Decoded(name=entry.message.name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
+                       timestamp=msg.timestamp, e2e=status, bus=entry.bus)
+
+    def decode_signals(self, msg: can.Message) -> tuple[str, dict[str, int | float]] | None:
+        """``(name, signals)`` of :meth:`decode` with ``e2e=False``, without building a :class:`Decoded`
+        (a reader that only looks, as a host logging the drive's frames: same checks, same errors)."""
+        parts = self._decode_parts(msg, False)
+        return None if parts is None else (parts[0].message.name, parts[3])
+
+    def _decode_parts(self, msg: can.Message, e2e: bool
+                      ) -> tuple[_Entry, int, bytes, dict[str, int | float], E2EStatus | None] | None:
+        """The work of :meth:`decode`: (entry, frame id, payload, signals, E2E status) or None."""
+        fid = msg.arbitration_id
+        entry = None if msg.is_error_frame else self._by_node_key.get(fid | _EXTENDED_KEY if msg.is_extended_id
+                                                                      else fid)
+        if entry is None:  # not one of this node's messages: the full acceptance and lookup say why
+            found = self._classify(msg)
+            if found is None:
+                return None
+            entry, fid = found
         name = entry.message.name
         if msg.is_remote_frame or msg.is_fd:
             kind = "remote" if msg.is_remote_frame else "CAN FD"
             raise FrameError("format", fid, f"{kind} frames are not used", name=name, node_id=self._node_id)
-        if msg.dlc != DLC or len(msg.data) != DLC:
-            raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(msg.data)} data bytes)",
-                             name=name, node_id=self._node_id)
         data = bytes(msg.data)
+        if msg.dlc != DLC or len(data) != DLC:
+            raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(data)} data bytes)",
+                             name=name, node_id=self._node_id)
         status: E2EStatus | None = None
         if e2e and entry.protected:
             status = self._checker(name).check(data)
@@ -578,15 +632,15 @@ class Codec:
                 raise FrameError("counter", fid, f"E2E counter {data[1] & 0x0F} gives {status.name}",
                                  name=name, node_id=self._node_id, e2e=status,
                                  signals=self._raw_decode(entry, data))
-        signals = self._raw_decode(entry, data)
+        packer = entry.packer
+        signals = packer.unpack(data) if packer is not None else self._raw_decode(entry, data)
         for key, lowest, highest in entry.accept:
             value = signals[key]
             if not lowest <= value <= highest:  # also NaN and infinity (the bounds are finite)
                 _, low, high, _ = next(lim for lim in entry.limits if lim[0] == key)
                 raise FrameError("range", fid, f"signal {key} = {value} is outside [{low}, {high}]",
                                  name=name, node_id=self._node_id, signals=signals, e2e=status)
-        return Decoded(name=name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
-                       timestamp=msg.timestamp, e2e=status, bus=entry.bus)
+        return entry, fid, data, signals, status
 
     def decode_or_error(self, msg: can.Message, *, e2e: bool = True) -> Decoded | FrameError | None:
         """:meth:`decode`, returning the :class:`FrameError` instead of raising it."""

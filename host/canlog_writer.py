@@ -1,0 +1,51 @@
+"""Writing frames to a python-can log writer with a time stamp and direction of the host's choosing.
+
+:class:`FrameLog` hands each frame to the python-can writer of the file (candump ``.log``, ``.asc``,
+``.blf``). For python-can's candump writer (:class:`can.CanutilsLogWriter`) and a classic data frame
+it writes the line itself, the same bytes as the writer's ``on_message_received`` (time-stamp clamp,
+channel name, id width, ``R``/``T``), without building a second :class:`can.Message` per frame;
+``tests/test_lockstep_canlog.py`` compares the two on every kind of frame. Any other frame or format
+goes through the writer.
+"""
+
+from __future__ import annotations
+
+import can
+
+
+def _candump_channel(channel: object) -> str:
+    """The channel as CanutilsLogWriter writes it (an int or a digit string becomes ``can<N>``)."""
+    if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+        return f"can{channel}"
+    return str(channel)
+
+
+class FrameLog:
+    """Frames to ``writer`` (a python-can writer), each stamped ``timestamp`` and on ``channel``."""
+
+    def __init__(self, writer: can.Listener, channel: str) -> None:
+        self.writer = writer
+        self.channel = channel
+        self._candump = type(writer) is can.CanutilsLogWriter
+        self._channel_text = _candump_channel(channel)
+
+    def write(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
+        """Log ``msg`` (its id, flags, DLC and data) as received (``is_rx``) or sent at ``timestamp``."""
+        if self._candump and not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd):
+            w = self.writer
+            if w.last_timestamp is None:  # the writer's rule: no line earlier than the first one
+                w.last_timestamp = timestamp or 0.0
+            if timestamp < w.last_timestamp:
+                timestamp = w.last_timestamp
+            fid = msg.arbitration_id
+            w.file.write(f"({timestamp:f}) {self._channel_text} "
+                         f"{f'{fid:08X}' if msg.is_extended_id else f'{fid:03X}'}#{msg.data.hex().upper()}"
+                         f"{' R' if is_rx else ' T'}\n")
+            return
+        self.writer.on_message_received(
+            can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+                        is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
+                        data=msg.data, is_rx=is_rx, channel=self.channel))
+
+    def stop(self) -> None:
+        self.writer.stop()
