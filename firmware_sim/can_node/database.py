@@ -281,7 +281,7 @@ class _Packer:
     random values.
     """
 
-    def __init__(self, message: DbcMessage) -> None:
+    def __init__(self, message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None) -> None:
         self.length = message.length
         fields = []
         conversions = []
@@ -301,6 +301,7 @@ class _Packer:
         env: dict[str, object] = {"struct": struct, "int_from_bytes": int.from_bytes}
         pack_lines = ["def pack(values):", "    word = 0"]
         unpack_lines = ["def unpack(data):", "    word = int_from_bytes(data, 'little')"]
+        checks: list[str | None] = []  # after each value of unpack: its range check in unpack_in_range
         for i, (f, conversion) in enumerate(zip(fields, conversions, strict=True)):
             mask = (1 << f.length) - 1
             raw = _to_raw_source(f, conversion, f"values[{f.name!r}]", env)
@@ -316,18 +317,34 @@ class _Packer:
                     unpack_lines.append(f"    if raw >> {f.length - 1}:")
                     unpack_lines.append(f"        raw -= {1 << f.length}")
             unpack_lines.append(f"    v{i} = {_to_scaled_source(f, conversion, 'raw', env)}")
+            checks.extend([None] * (len(unpack_lines) - len(checks) - 1))
+            if accept is not None:
+                low, high = accept[f.name]
+                checks.append(f"    if not {float(low)!r} <= v{i} <= {float(high)!r}:\n        return None")
+            else:
+                checks.append(None)
         pack_lines.append(f"    return word.to_bytes({self.length}, 'little')")
-        unpack_lines.append("    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}")
-        exec(compile("\n".join(pack_lines + unpack_lines), f"<packer of {message.name}>", "exec"), env)  # noqa: S102
+        result = "    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}"
+        checked_lines = ["def unpack_in_range(data):"] + [
+            line + ("" if check is None else "\n" + check) for line, check in zip(unpack_lines[1:], checks[1:],
+                                                                                 strict=True)]
+        unpack_lines.append(result)
+        checked_lines.append(result)
+        source = "\n".join(pack_lines + unpack_lines + (checked_lines if accept is not None else []))
+        exec(compile(source, f"<packer of {message.name}>", "exec"), env)  # noqa: S102
         self.pack: Callable[[Mapping[str, int | float]], bytes] = env["pack"]  # type: ignore[assignment]
         """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
         self.unpack: Callable[[bytes], dict[str, int | float]] = env["unpack"]  # type: ignore[assignment]
         """Physical values of a payload of the message's length (value tables as plain ints)."""
+        self.unpack_in_range: Callable[[bytes], dict[str, int | float] | None] | None = env.get(
+            "unpack_in_range")  # type: ignore[assignment]
+        """:attr:`unpack`, or None if a value is outside its ``accept`` range [low, high] (or NaN); None
+        when built without ``accept``."""
 
 
-def _packer(message: DbcMessage) -> _Packer | None:
+def _packer(message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None) -> _Packer | None:
     try:
-        return _Packer(message)
+        return _Packer(message, accept)
     except (ValueError, KeyError):
         return None  # a layout the packer does not cover: cantools' codec serves it
 
@@ -363,7 +380,7 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
                        big if s.maximum is None else float(s.maximum)) for s in message.signals}
     accept = tuple((name, -big if low is None else low - tol, big if high is None else high + tol)
                    for name, low, high, tol in limits)
-    return _Entry(message, bus, protected, limits, _packer(message),
+    return _Entry(message, bus, protected, limits, _packer(message, {name: (low, high) for name, low, high in accept}),
                   frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds, accept)
 
 
@@ -528,21 +545,27 @@ class Codec:
         For telemetry, where a value beyond the scale (a speed past 1000 rad/s during a fault) should
         be sent as the scale's end rather than stop the sender. NaN still raises :class:`EncodeError`.
         """
-        entry = self._lookup(name)
+        return self.encode_saturated_from(name, signals)
+
+    def encode_saturated_from(self, name: str, values: Mapping[str, int | float | str]) -> can.Message:
+        """:meth:`encode_saturated` of the signal values in a mapping (a sender's hot path: no keywords)."""
+        entry = self._by_name.get(name) or self._lookup(name)
         bounds = entry.bounds
-        if entry.packer is not None and signals.keys() == entry.user_signals:  # the common case, at once
-            fast: dict[str, int | float] = {}
-            for key, value in signals.items():
+        if entry.packer is not None and values.keys() == entry.user_signals:  # the common case, at once
+            fast: Mapping[str, int | float | str] = values
+            for key, value in values.items():
                 if type(value) not in _PLAIN_NUMBERS or value != value:  # value != value: NaN
                     break
                 low, high = bounds[key]
-                fast[key] = value if low <= value <= high else (
-                    entry.message.get_signal_by_name(key).minimum if value < low
-                    else entry.message.get_signal_by_name(key).maximum)
+                if not low <= value <= high:  # type: ignore[operator]
+                    if fast is values:
+                        fast = dict(values)
+                    signal = entry.message.get_signal_by_name(key)
+                    fast[key] = signal.minimum if value < low else signal.maximum  # type: ignore[index,operator]
             else:
-                return self._pack(entry, name, fast)
+                return self._pack(entry, name, fast)  # type: ignore[arg-type]
         clamped: dict[str, int | float | str] = {}
-        for key, value in signals.items():
+        for key, value in values.items():
             limits = bounds.get(key)
             if limits is not None and _is_number(value):
                 if value < limits[0]:  # type: ignore[operator]
@@ -633,7 +656,11 @@ class Codec:
                                  name=name, node_id=self._node_id, e2e=status,
                                  signals=self._raw_decode(entry, data))
         packer = entry.packer
-        signals = packer.unpack(data) if packer is not None else self._raw_decode(entry, data)
+        if packer is not None and packer.unpack_in_range is not None:
+            signals = packer.unpack_in_range(data)
+            if signals is not None:  # every value within its range: the common case, checked at once
+                return entry, fid, data, signals, status
+        signals = self._raw_decode(entry, data)
         for key, lowest, highest in entry.accept:
             value = signals[key]
             if not lowest <= value <= highest:  # also NaN and infinity (the bounds are finite)

@@ -395,9 +395,16 @@ class DriveNode:
             self.tx_errors += 1  # a full queue or bus-off must not stop the MCU
 
     def _send(self, name: str, **signals: float | int) -> None:
+        self._send_values(name, signals)
+
+    def _send_values(self, name: str, values: dict[str, float | int]) -> None:
         # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
-        clean = {k: (v if math.isfinite(v) else 0) for k, v in signals.items()}
-        self._transmit(self.codec.encode_saturated(name, **clean))
+        isfinite = math.isfinite
+        for v in values.values():
+            if not isfinite(v):
+                values = {k: (v if isfinite(v) else 0) for k, v in values.items()}
+                break
+        self._transmit(self.codec.encode_saturated_from(name, values))
 
     def send_heartbeat(self) -> None:
         self._send_heartbeat(self.core.state)
@@ -447,4 +454,4 @@ class DriveNode:
         raise ConfigError(f'no telemetry source for cyclic message "{name}"')
 
     def _send_cyclic(self, name: str) -> None:
-        self._send(name, **self.telemetry(name))
+        self._send_values(name, self.telemetry(name))
