@@ -326,6 +326,7 @@ class Supervisor:
         # rejected, after which the drive resynchronises; it is sent once more if no answer comes soon
         resend_at = time.monotonic() + FIRST_SYNC_RESEND_S if not self._synced else None
         sync_done_id = self.codec.frame_id("BenchSyncDone")
+        decode = self.codec.decode_signals  # :meth:`_decode`, inline: once per frame
         try:
             while True:
                 msg = bus.recv(timeout=0.0)  # in lockstep on the link the answers are already waiting
@@ -340,11 +341,14 @@ class Supervisor:
                     self._silent = True
                     raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
                                     f"{self.cfg.reply_timeout_s:g} s: is it running with --pacing lockstep?")
+                try:
+                    decoded: Received | FrameError | None = decode(msg)
+                except FrameError as exc:
+                    decoded = exc
                 slice_end_us = bus.last_slice_end_us if tagged else None  # type: ignore[attr-defined]
                 if slice_end_us is not None:  # its slice has ended: log it now, with that slice's end
-                    self._take(msg, epoch + float(slice_end_us) * 1e-6, self._decode(msg))
+                    self._take(msg, epoch + float(slice_end_us) * 1e-6, decoded)
                     continue
-                decoded = self._decode(msg)
                 if msg.arbitration_id == sync_done_id and isinstance(decoded, tuple) \
                         and decoded[0] == "BenchSyncDone":
                     done = decoded[1]

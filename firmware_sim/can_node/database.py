@@ -281,7 +281,8 @@ class _Packer:
     random values.
     """
 
-    def __init__(self, message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None) -> None:
+    def __init__(self, message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None,
+                 saturate: Mapping[str, tuple[float, float, int | float, int | float]] | None = None) -> None:
         self.length = message.length
         fields = []
         conversions = []
@@ -324,13 +325,26 @@ class _Packer:
             else:
                 checks.append(None)
         pack_lines.append(f"    return word.to_bytes({self.length}, 'little')")
+        saturated_lines: list[str] = []
+        if saturate is not None:  # pack(values clamped to [low, high]: below low -> minimum, above high -> maximum)
+            saturated_lines = ["def pack_saturated(values):", f"    if len(values) != {len(fields)}:",
+                               "        return None", "    clamped = {}"]
+            for f in fields:
+                low, high, minimum, maximum = saturate[f.name]
+                saturated_lines += [f"    v = values.get({f.name!r}, None)",
+                                    "    if (type(v) is not float and type(v) is not int) or v != v:",
+                                    "        return None",  # missing, not a plain number, or NaN: the general path
+                                    f"    clamped[{f.name!r}] = v if {float(low)!r} <= v <= {float(high)!r} else "
+                                    f"({minimum!r} if v < {float(low)!r} else {maximum!r})"]
+            saturated_lines.append("    return pack(clamped)")
         result = "    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}"
         checked_lines = ["def unpack_in_range(data):"] + [
             line + ("" if check is None else "\n" + check) for line, check in zip(unpack_lines[1:], checks[1:],
                                                                                  strict=True)]
         unpack_lines.append(result)
         checked_lines.append(result)
-        source = "\n".join(pack_lines + unpack_lines + (checked_lines if accept is not None else []))
+        source = "\n".join(pack_lines + unpack_lines + (checked_lines if accept is not None else [])
+                            + saturated_lines)
         exec(compile(source, f"<packer of {message.name}>", "exec"), env)  # noqa: S102
         self.pack: Callable[[Mapping[str, int | float]], bytes] = env["pack"]  # type: ignore[assignment]
         """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
@@ -340,11 +354,17 @@ class _Packer:
             "unpack_in_range")  # type: ignore[assignment]
         """:attr:`unpack`, or None if a value is outside its ``accept`` range [low, high] (or NaN); None
         when built without ``accept``."""
+        self.pack_saturated: Callable[[Mapping[str, object]], bytes | None] | None = env.get(
+            "pack_saturated")  # type: ignore[assignment]
+        """:attr:`pack` of every signal's value clamped by ``saturate`` ((low, high, minimum, maximum): below
+        low it is minimum, above high maximum); None if a signal is missing, extra, not an int or float, or
+        NaN. None when built without ``saturate``."""
 
 
-def _packer(message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None) -> _Packer | None:
+def _packer(message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None,
+            saturate: Mapping[str, tuple[float, float, int | float, int | float]] | None = None) -> _Packer | None:
     try:
-        return _Packer(message, accept)
+        return _Packer(message, accept, saturate)
     except (ValueError, KeyError):
         return None  # a layout the packer does not cover: cantools' codec serves it
 
@@ -380,7 +400,10 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
                        big if s.maximum is None else float(s.maximum)) for s in message.signals}
     accept = tuple((name, -big if low is None else low - tol, big if high is None else high + tol)
                    for name, low, high, tol in limits)
-    return _Entry(message, bus, protected, limits, _packer(message, {name: (low, high) for name, low, high in accept}),
+    saturate = None if protected else {  # what encode_saturated does to each value (unprotected messages)
+        s.name: (*bounds[s.name], s.minimum, s.maximum) for s in message.signals}
+    return _Entry(message, bus, protected, limits,
+                  _packer(message, {name: (low, high) for name, low, high in accept}, saturate),
                   frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds, accept)
 
 
@@ -550,6 +573,13 @@ class Codec:
     def encode_saturated_from(self, name: str, values: Mapping[str, int | float | str]) -> can.Message:
         """:meth:`encode_saturated` of the signal values in a mapping (a sender's hot path: no keywords)."""
         entry = self._by_name.get(name) or self._lookup(name)
+        packer = entry.packer
+        if packer is not None and packer.pack_saturated is not None:  # an unprotected message: at once
+            data = packer.pack_saturated(values)
+            if data is not None:
+                return can.Message(arbitration_id=self._frame_ids[name], data=data,
+                                   is_extended_id=entry.bus == "bench", dlc=DLC, is_remote_frame=False,
+                                   is_fd=False, is_rx=False)
         bounds = entry.bounds
         if entry.packer is not None and values.keys() == entry.user_signals:  # the common case, at once
             fast: Mapping[str, int | float | str] = values
@@ -623,7 +653,16 @@ class Codec:
     def decode_signals(self, msg: can.Message) -> tuple[str, dict[str, int | float]] | None:
         """``(name, signals)`` of :meth:`decode` with ``e2e=False``, without building a :class:`Decoded`
         (a reader that only looks, as a host logging the drive's frames: same checks, same errors)."""
-        parts = self._decode_parts(msg, False)
+        if not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd) and msg.dlc == DLC:  # the common case
+            fid = msg.arbitration_id
+            entry = self._by_node_key.get(fid | _EXTENDED_KEY if msg.is_extended_id else fid)
+            if entry is not None and entry.packer is not None and entry.packer.unpack_in_range is not None:
+                data = msg.data
+                if len(data) == DLC:
+                    signals = entry.packer.unpack_in_range(bytes(data))
+                    if signals is not None:
+                        return entry.message.name, signals
+        parts = self._decode_parts(msg, False)  # anything else: every check, in order, with its error
         return None if parts is None else (parts[0].message.name, parts[3])
 
     def _decode_parts(self, msg: can.Message, e2e: bool

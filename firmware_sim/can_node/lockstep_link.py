@@ -67,11 +67,15 @@ class _End(can.BusABC):
         calls it, so the thread that steps the drive finds its answers waiting; another thread (a
         ``can.Notifier``) waits up to ``timeout`` for a frame, as on any bus."""
         self._check_open()
+        while self.inbox:  # the common case: the answer is waiting
+            msg = self._pop()
+            if self._filters is None or self._matches_filters(msg):
+                return msg
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             while self.inbox:
                 msg = self._pop()
-                if self._matches_filters(msg):
+                if self._filters is None or self._matches_filters(msg):
                     return msg
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
