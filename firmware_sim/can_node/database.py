@@ -345,7 +345,7 @@ class _Packer:
         checked_lines.append(result)
         source = "\n".join(pack_lines + unpack_lines + (checked_lines if accept is not None else [])
                             + saturated_lines)
-        exec(compile(source, f"<packer of {message.name}>", "exec"), env)  # noqa: S102
+        exec(compile(source, f"<packer of {message.name}>", "exec"), env)  # source built above from the DBC only
         self.pack: Callable[[Mapping[str, int | float]], bytes] = env["pack"]  # type: ignore[assignment]
         """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
         self.unpack: Callable[[bytes], dict[str, int | float]] = env["unpack"]  # type: ignore[assignment]
