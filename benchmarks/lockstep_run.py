@@ -5,6 +5,9 @@ Plays ``benchmarks/lockstep_10s.toml`` (10 s, four speed steps, a load step; pta
 candump format) and prints, best of ``--repeat`` runs, the play's drive-s per wall second and per CPU
 second of this process (the CPU figure is the one to compare on a shared machine), the frames logged,
 and the wall time of the whole ``pmsm-host run`` command (start-up, metrics and plot included) once.
+Two figures: the default (a BenchSync covers up to ``SupervisorCfg.max_sync_slices`` slices while the
+host sends nothing) and one SYNC per slice (``max_sync_slices=1``, ``pmsm-host run --sync-slices 1``:
+the log of before, SYNC for SYNC); the frames other than the SYNCs are the same in both.
 
     .venv/bin/python benchmarks/lockstep_run.py [--repeat 3] [--no-cli] [label]
 
@@ -28,11 +31,13 @@ from host.supervisor import Supervisor, SupervisorCfg
 SCENARIO = Path(__file__).with_name("lockstep_10s.toml")
 
 
-def play_once(log: Path) -> tuple[float, float, int]:
-    """(wall s, CPU s, frames logged) of one bring-up + play + bring-down."""
+def play_once(log: Path, sync_slices: int | None = None) -> tuple[float, float, int]:
+    """(wall s, CPU s, frames logged) of one bring-up + play + bring-down (``sync_slices``: most slices per
+    SYNC; None: the default, also on a checkout that predates the setting)."""
     sc = load_scenario(SCENARIO)
+    cfg = SupervisorCfg() if sync_slices is None else SupervisorCfg(max_sync_slices=sync_slices)
     with EmbeddedDrive(drive_cfg_for(sc)) as emb:
-        sup = Supervisor(emb.host_bus, log, SupervisorCfg())
+        sup = Supervisor(emb.host_bus, log, cfg)
         sup.bring_up("ptasmsc-v2")
         t0, c0 = time.perf_counter(), time.process_time()
         sup.play(sc)
@@ -49,13 +54,18 @@ def main() -> None:
     p.add_argument("--no-cli", action="store_true", help="skip the timing of the whole pmsm-host run command")
     args = p.parse_args()
     duration = load_scenario(SCENARIO).duration_s
+    variants = [("default", None)]
+    if "max_sync_slices" in SupervisorCfg.__dataclass_fields__:
+        variants.append(("one SYNC per slice", 1))
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [play_once(Path(tmp) / f"run{k}.log") for k in range(args.repeat)]
-        wall = min(r[0] for r in runs)
-        cpu = min(r[1] for r in runs)
-        print(f"{args.label}: play of {duration:g} s: {duration / wall:.1f} drive-s/s wall, "
-              f"{duration / cpu:.1f} drive-s/s CPU (best of {args.repeat}; wall runs "
-              f"{', '.join(f'{r[0]:.2f}' for r in runs)} s), {runs[0][2]} frames logged")
+        for what, sync_slices in variants:
+            runs = [play_once(Path(tmp) / f"run{k}.log", sync_slices) for k in range(args.repeat)]
+            wall = min(r[0] for r in runs)
+            cpu = min(r[1] for r in runs)
+            print(f"{args.label} ({what}): play of {duration:g} s: {duration / wall:.1f} drive-s/s wall, "
+                  f"{duration / cpu:.1f} drive-s/s CPU (best of {args.repeat}; wall runs "
+                  f"{', '.join(f'{r[0]:.2f}' for r in runs)} s; {cpu / (duration * 1e3) * 1e6:.0f} µs CPU per "
+                  f"1 ms slice), {runs[0][2]} frames logged")
         if not args.no_cli:
             cmd = [sys.executable, "-m", "host.cli.main", "run", str(SCENARIO), "--controller", "ptasmsc-v2",
                    "--out", str(Path(tmp) / "cli")]

@@ -35,8 +35,9 @@ REPO = Path(__file__).resolve().parents[1]
 PMSM_DRIVE = REPO / ".venv" / "bin" / "pmsm-drive"
 CASE2 = REPO / "scenarios" / "case2_step.toml"
 START_TIMEOUT_S = 60.0
-NOT_REPEATED = {"McuStatus", "Heartbeat"}
-"""Wall-clock frames: McuStatus carries load figures, a lockstep drive also beats when its host is idle."""
+NOT_REPEATED = {"McuStatus", "Heartbeat", "BenchSync", "BenchSyncDone"}
+"""Wall-clock frames: McuStatus carries load figures, a lockstep drive also beats when its host is idle; and
+the SYNCs: on the embedded link one SYNC covers several slices (``max_sync_slices``), elsewhere one."""
 PTY_LINE = re.compile(r"^slcan-pty: (/dev/pts/\d+)\n$")
 
 

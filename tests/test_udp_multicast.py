@@ -121,7 +121,8 @@ def _deterministic(path: Path) -> list[tuple]:
     out = []
     for m in can.LogReader(str(path)):
         name = codec.decode(m, e2e=False).name
-        if name not in ("McuStatus", "Heartbeat"):
+        # and not the SYNCs: on the embedded link one covers several slices (max_sync_slices), here one
+        if name not in ("McuStatus", "Heartbeat", "BenchSync", "BenchSyncDone"):
             out.append((m.arbitration_id, bytes(m.data), m.is_rx))
     return out
 

@@ -130,6 +130,10 @@ class DriveNode:
         self._handlers: dict[str, Callable[[dict], bool | None]] = {
             name: getattr(self, f"_on_{name}") for name in self.codec.message_names
             if hasattr(self, f"_on_{name}")}
+        # views into the drive's one record (allocated once with the drive): a field of the firmware state
+        # read as column[0] costs half of fw_state[0][field]
+        self._fw_columns = {f: drive.fw_state[f] for f in ("omega", "omega_ref", "i_q", "i_q_ref", "i_d", "v_d", "v_q")}
+        self._v_dc = drive.plant_params["v_dc"]
         self._cyclic = dict(self._cyclic_schedule())
         self._add_period_params()
         self.core.subscribe(self._on_event)
@@ -434,14 +438,15 @@ class DriveNode:
         if name == "Heartbeat":
             return self._heartbeat(self.core.state)
         d = self.drive
-        fw = d.fw_state[0]
+        fw = self._fw_columns
         if name == "TelemetrySpeed":
-            return {"Speed": float(fw["omega"]), "SpeedRef": float(fw["omega_ref"])}
+            return {"Speed": float(fw["omega"][0]), "SpeedRef": float(fw["omega_ref"][0])}
         if name == "TelemetryCurrent":
-            return {"Iq": float(fw["i_q"]), "IqRef": float(fw["i_q_ref"]), "Id": float(fw["i_d"]),
-                    "Torque": float(fw["i_q"]) * (d.motor_est or d.motor).K_t}
+            i_q = float(fw["i_q"][0])
+            return {"Iq": i_q, "IqRef": float(fw["i_q_ref"][0]), "Id": float(fw["i_d"][0]),
+                    "Torque": i_q * (d.motor_est or d.motor).K_t}
         if name == "TelemetryVoltage":
-            return {"Vd": float(fw["v_d"]), "Vq": float(fw["v_q"]), "Vdc": float(d.plant_params[0]["v_dc"])}
+            return {"Vd": float(fw["v_d"][0]), "Vq": float(fw["v_q"][0]), "Vdc": float(self._v_dc[0])}
         if name == "TelemetryTime":
             return {"DriveTimeUs": self.drive_time_us, "TickCounter": d.ticks & 0xFFFF}
         if name == "McuStatus":

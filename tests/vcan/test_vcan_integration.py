@@ -329,8 +329,9 @@ def test_lockstep_run_over_vcan_matches_the_embedded_default(integration: Integr
     # (a) lockstep is deterministic: the very same frames, bit for bit, both directions
     v_frames, e_frames = log_frames(res.vcan_log), log_frames(res.emb_log)
 
-    def repeated(frames: list) -> list[tuple[int, bytes, bool]]:
-        return [(m.arbitration_id, bytes(m.data), m.is_rx) for n, m, _ in frames if n not in NOT_REPEATED]
+    def repeated(frames: list) -> list[tuple[int, bytes, bool]]:  # SYNCs aside: embedded, one covers several slices
+        return [(m.arbitration_id, bytes(m.data), m.is_rx) for n, m, _ in frames
+                if n not in NOT_REPEATED and n not in ("BenchSync", "BenchSyncDone")]
 
     v_rep, e_rep = repeated(v_frames), repeated(e_frames)
     assert len(e_rep) > 2500
