@@ -52,6 +52,8 @@ def _same(a, b) -> bool:
 
 @pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
 def test_decode_signals_is_decode_without_e2e(message):
+    packer = CODEC._by_name[message.name].packer
+    assert packer is not None and packer.unpack_in_range is not None  # the generated path is the one tested
     rng = random.Random(message.frame_id)
     payloads = [rng.randbytes(8) for _ in range(300)] + [bytes(8), b"\xff" * 8]
     in_range = 0
@@ -74,6 +76,8 @@ UNPROTECTED = [m for m in MESSAGES if not {"Crc", "Counter"} <= {s.name for s in
 
 @pytest.mark.parametrize("message", UNPROTECTED, ids=lambda m: m.name)
 def test_saturated_encoding_is_cantools_on_the_clamped_values(message):
+    packer = CODEC._by_name[message.name].packer
+    assert packer is not None and packer.pack_saturated is not None  # the generated path is the one tested
     rng = random.Random(~message.frame_id)
     for _ in range(200):
         values, clamped = {}, {}

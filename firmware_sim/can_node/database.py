@@ -328,15 +328,16 @@ class _Packer:
         saturated_lines: list[str] = []
         if saturate is not None:  # pack(values clamped to [low, high]: below low -> minimum, above high -> maximum)
             saturated_lines = ["def pack_saturated(values):", f"    if len(values) != {len(fields)}:",
-                               "        return None", "    clamped = {}"]
-            for f in fields:
+                               "        return None", "    word = 0"]
+            for f, pack_line in zip(fields, pack_lines[2:-1], strict=True):
                 low, high, minimum, maximum = saturate[f.name]
                 saturated_lines += [f"    v = values.get({f.name!r}, None)",
                                     "    if (type(v) is not float and type(v) is not int) or v != v:",
                                     "        return None",  # missing, not a plain number, or NaN: the general path
-                                    f"    clamped[{f.name!r}] = v if {float(low)!r} <= v <= {float(high)!r} else "
-                                    f"({minimum!r} if v < {float(low)!r} else {maximum!r})"]
-            saturated_lines.append("    return pack(clamped)")
+                                    f"    if not {float(low)!r} <= v <= {float(high)!r}:",
+                                    f"        v = {minimum!r} if v < {float(low)!r} else {maximum!r}",
+                                    pack_line.replace(f"values[{f.name!r}]", "v")]  # the line of pack, on v
+            saturated_lines.append(pack_lines[-1])
         result = "    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}"
         checked_lines = ["def unpack_in_range(data):"] + [
             line + ("" if check is None else "\n" + check) for line, check in zip(unpack_lines[1:], checks[1:],
@@ -474,6 +475,10 @@ class Codec:
         self._by_node_key = {fid | (_EXTENDED_KEY if self._by_name[name].bus == "bench" else 0): self._by_name[name]
                              for name, fid in self._frame_ids.items()}
         """This node's messages by frame id (| _EXTENDED_KEY for a 29-bit id): the receive path's lookup."""
+        self._saturated_tx = {name: (e.packer.pack_saturated, self._frame_ids[name], e.bus == "bench")
+                              for name, e in self._by_name.items()
+                              if e.packer is not None and e.packer.pack_saturated is not None}
+        """(saturating packer, frame id, 29-bit) of each unprotected message: the sender's path."""
 
     @property
     def node_id(self) -> int:
@@ -572,14 +577,14 @@ class Codec:
 
     def encode_saturated_from(self, name: str, values: Mapping[str, int | float | str]) -> can.Message:
         """:meth:`encode_saturated` of the signal values in a mapping (a sender's hot path: no keywords)."""
-        entry = self._by_name.get(name) or self._lookup(name)
-        packer = entry.packer
-        if packer is not None and packer.pack_saturated is not None:  # an unprotected message: at once
-            data = packer.pack_saturated(values)
+        fast = self._saturated_tx.get(name)
+        if fast is not None:  # an unprotected message: at once
+            pack_saturated, fid, extended = fast
+            data = pack_saturated(values)
             if data is not None:
-                return can.Message(arbitration_id=self._frame_ids[name], data=data,
-                                   is_extended_id=entry.bus == "bench", dlc=DLC, is_remote_frame=False,
-                                   is_fd=False, is_rx=False)
+                return can.Message(arbitration_id=fid, data=data, is_extended_id=extended, dlc=DLC,
+                                   is_remote_frame=False, is_fd=False, is_rx=False)
+        entry = self._lookup(name)
         bounds = entry.bounds
         if entry.packer is not None and values.keys() == entry.user_signals:  # the common case, at once
             fast: Mapping[str, int | float | str] = values

@@ -130,7 +130,10 @@ class _HostEnd(_End):
 
     def _deliver(self, msg: can.Message) -> None:
         self._arrived_total += 1
-        super()._deliver(msg)
+        self.inbox.append(msg)
+        if self._waiting:
+            with self._arrived:
+                self._arrived.notify_all()
 
     def _pop(self) -> can.Message:
         index = self._read_total
@@ -167,10 +170,14 @@ class _HostEnd(_End):
 
 class _DriveEnd(_End):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_open()
+        if not self._open:
+            self._check_open()
         host = self._link.host
         if host._open:
-            host._deliver(self._hand_over(msg))
+            msg.timestamp = time.time()  # _hand_over, inline: every frame of the drive passes here
+            msg.channel = self._link.channel
+            msg.is_rx = True
+            host._deliver(msg)
 
 
 class LockstepLink:
