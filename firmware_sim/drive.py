@@ -280,24 +280,24 @@ class Drive:
     @property
     def time_s(self) -> float:
         """Drive time (s) = ticks × T_s."""
-        return float(self.fw_state[0]["ticks"]) * self.cfg.T_s
+        return float(self.fw_state["ticks"][0]) * self.cfg.T_s
 
     @property
     def ticks(self) -> int:
-        return int(self.fw_state[0]["ticks"])
+        return int(self.fw_state["ticks"][0])  # column, then element: half the cost of record, then field
 
     @property
     def fault(self) -> int:
         """Latched fault code (firmware_sim.mcu.layout.FAULT_*), 0 if none."""
-        return int(self.fw_state[0]["fault"])
+        return int(self.fw_state["fault"][0])
 
     @property
     def enabled(self) -> bool:
-        return bool(self.fw_state[0]["enabled"])
+        return bool(self.fw_state["enabled"][0])
 
     def firmware_value(self, name: str) -> float:
         """A firmware state field (measured speed, i_q*, voltages ...), as a Python float."""
-        return float(self.fw_state[0][name])
+        return float(self.fw_state[name][0])
 
     def plant_value(self, name: str) -> float:
         """A plant state field (true speed, currents, torque ...), as a Python float."""

@@ -28,6 +28,7 @@ class FrameLog:
         self.channel = channel
         self._candump = type(writer) is can.CanutilsLogWriter
         self._channel_text = _candump_channel(channel)
+        self._heads: dict[tuple[int, bool], str] = {}
 
     def write(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
         """Log ``msg`` (its id, flags, DLC and data) as received (``is_rx``) or sent at ``timestamp``."""
@@ -37,10 +38,13 @@ class FrameLog:
                 w.last_timestamp = timestamp or 0.0
             if timestamp < w.last_timestamp:
                 timestamp = w.last_timestamp
-            fid = msg.arbitration_id
-            w.file.write(f"({timestamp:f}) {self._channel_text} "
-                         f"{f'{fid:08X}' if msg.is_extended_id else f'{fid:03X}'}#{msg.data.hex().upper()}"
-                         f"{' R' if is_rx else ' T'}\n")
+            key = (msg.arbitration_id, msg.is_extended_id)
+            head = self._heads.get(key)
+            if head is None:  # ") <channel> <id>#", once per id
+                fid = msg.arbitration_id
+                ident = f"{fid:08X}" if msg.is_extended_id else f"{fid:03X}"
+                head = self._heads[key] = f") {self._channel_text} {ident}#"
+            w.file.write(f"({timestamp:f}{head}{msg.data.hex().upper()}{' R' if is_rx else ' T'}\n")
             return
         self.writer.on_message_received(
             can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
