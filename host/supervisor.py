@@ -521,39 +521,57 @@ class Supervisor:
         shifts = profile.shifts
         # Slices run in runs of up to sync_slices per SYNC: a run ends before a slice at whose start the
         # host sends something, so every host frame goes out at the same drive time as with one SYNC per
-        # slice, and the drive's frames are the same (stamped with their own slice's end).
+        # slice, and the drive's frames are the same (stamped with their own slice's end). Between the
+        # slices where the profile changes (events) only the periodic streams can be due.
         most = self.sync_slices
-        ahead = 0  # slices from k - ahead to k - 1 not yet run
-        for k in range(n):
+        events = self._profile_events(profile)
+        e = 0
+        k = 0
+        while k < n:
             setpoint = (ref[k], int(rate[k]))
-            send_setpoint = setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint
-            send_command = k - last_command_k >= per_command
-            send_load = load[k] != last_load or k == sine_k
-            shift = shifts.get(k)
-            if ahead and (ahead == most or send_setpoint or send_command or send_load or shift is not None):
-                self._play_slices(k - ahead, ahead, progress)
-                ahead = 0
-            if send_setpoint:
+            if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
                 last_setpoint, last_setpoint_k = setpoint, k
-            if send_command:
+            if k - last_command_k >= per_command:
                 self.send("Command", Controlword=int(Controlword.ENABLE_OPERATION))
                 last_command_k = k
-            if send_load:
+            if load[k] != last_load or k == sine_k:
                 sine = sc.sine_load if sc.sine_load is not None and k >= sine_k else None
                 self.send("BenchLoad", LoadTorque=load[k],
                           SineAmplitude=sine.amplitude_nm if sine else 0.0,
                           SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                           SinePhaseReset=int(k == sine_k))
                 last_load = load[k]
+            shift = shifts.get(k)
             if shift is not None:
                 s = shift
                 self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f,  # type: ignore[attr-defined]
                           JFactor=s.J, BFactor=s.B)  # type: ignore[attr-defined]
-            ahead += 1
-        if ahead:
-            self._play_slices(n - ahead, ahead, progress)
+            while events[e] <= k:
+                e += 1
+            quiet_until = min(events[e], last_setpoint_k + per_setpoint, last_command_k + per_command)
+            while True:  # slices k .. quiet_until - 1: the host sends nothing before any of them but the first
+                covered = min(most, quiet_until - k)
+                self._play_slices(k, covered, progress)
+                k += covered
+                if k >= quiet_until:
+                    break
         return t0
+
+    @staticmethod
+    def _profile_events(profile: Profile) -> list[int]:
+        """Slices at whose start the profile may make the host send something besides its periodic streams
+        (slice 0, a change of the setpoint or the load, the sine's start, a plant shift), then ``slices``."""
+        n = profile.slices
+        change = np.zeros(n + 1, dtype=bool)
+        change[0] = change[n] = True
+        if n > 1:  # NaN != NaN: a NaN in a profile is an event every slice, as the host sends it every slice
+            change[1:n] = ((profile.ref[1:] != profile.ref[:-1]) | (profile.rate[1:] != profile.rate[:-1])
+                           | (profile.load[1:] != profile.load[:-1]))
+        for k in (profile.sine_k, *profile.shifts):
+            if 0 <= k < n:
+                change[k] = True
+        return np.flatnonzero(change).tolist()
 
     def _play_slices(self, first: int, count: int, progress: object | None) -> None:
         """Run slices ``first`` .. ``first + count - 1`` of the play (one SYNC on a slice-stamped bus), then
