@@ -3,9 +3,12 @@
 Every frame the host sends or receives goes to a python-can writer (candump ``.log`` by default;
 ``.asc``/``.blf`` by the file's suffix). Time stamps:
 
-- ``lockstep``: drive time. A frame sent before SYNC k is stamped with the drive time at the start
-  of slice k, frames the drive sends during the slice with the drive time at its end, all offset by
-  the wall-clock epoch of the run. A lockstep log therefore replays at the real rate.
+- ``lockstep``: drive time. A frame the host sends before slice k is stamped with the drive time at
+  the start of slice k, frames the drive sends during the slice with the drive time at its end, all
+  offset by the wall-clock epoch of the run. A lockstep log therefore replays at the real rate. On the
+  embedded link one SYNC covers several slices while the host sends nothing in between
+  (:attr:`SupervisorCfg.max_sync_slices`); the link says which slice each drive frame belongs to, so
+  the log is that of one SYNC per slice without the extra SYNCs.
 - ``realtime``: the interface's receive time stamps and the wall clock at send.
 
 A sidecar ``<log>.meta.json`` records the scenario, the controller, the node id and ``t0``, the
