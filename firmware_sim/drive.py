@@ -166,7 +166,7 @@ class Drive:
 
         Takes effect on the next speed-loop tick; off returns to the speed controller.
         """
-        self.fw_state[0]["torque_mode"] = int(bool(on))
+        self.fw_state["torque_mode"][0] = int(bool(on))  # column, then element: every slice, cheaply
 
     def set_torque_ref(self, torque_nm: float) -> None:
         """The torque reference T* (N·m) of torque mode, clipped to ±torque limit, then to ±current limit."""
@@ -180,7 +180,7 @@ class Drive:
 
     @property
     def torque_mode(self) -> bool:
-        return bool(self.fw_state[0]["torque_mode"])
+        return bool(self.fw_state["torque_mode"][0])
 
     def set_plant_shift(self, shift: PlantShift) -> None:
         """Set the true plant parameters to the nominal motor times the factors in ``shift``."""
