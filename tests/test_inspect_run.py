@@ -35,8 +35,9 @@ def _host(args: list[str], cwd: Path, timeout: float = 180) -> subprocess.Comple
 def runs(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("inspect_runs")
     jobs = {
+        # one SYNC per slice (the embedded default lets one cover several): the bus load below counts a pair per slice
         "ok": ["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "ok"),
-               "--log", str(root / "ok" / "run.log")],
+               "--log", str(root / "ok" / "run.log"), "--sync-slices", "1"],
         # a 150 rad/s overspeed trip during the 200 rad/s step: the drive faults
         "fault": ["run", str(CASE2), "--controller", "ptasmsc-v2", "--out", str(root / "fault"),
                   "--log", str(root / "fault" / "run.log"),
