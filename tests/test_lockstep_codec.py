@@ -134,3 +134,18 @@ def test_frame_log_writes_the_bytes_of_python_cans_candump_writer(channel):
             is_rx=is_rx, channel=channel))
     assert ours.getvalue() == theirs.getvalue()
     assert ours.getvalue().count("\n") == len(frames)
+
+
+def test_frames_built_directly_equal_those_of_message_init():
+    from firmware_sim.can_node.database import _new_frame
+
+    assert _new_frame.__name__ == "direct"  # this python-can: the cheap path is the one in use
+    for fid, ext in ((0x021, False), (0x1BE08021, True)):
+        data = bytes(range(3, 11))
+        a = _new_frame(fid, data, ext)
+        b = can.Message(arbitration_id=fid, data=data, is_extended_id=ext, dlc=8, is_remote_frame=False,
+                        is_fd=False, is_rx=False)
+        assert a.equals(b, timestamp_delta=None, check_channel=True, check_direction=True)
+        assert {s: getattr(a, s) for s in can.Message.__slots__ if s != "__weakref__"} == {
+            s: getattr(b, s) for s in can.Message.__slots__ if s != "__weakref__"}
+        assert type(a.data) is bytearray and a.timestamp == 0.0
