@@ -255,6 +255,15 @@ class Supervisor:
 
     def _take(self, msg: can.Message, timestamp: float, decoded: Received | FrameError | None) -> str | None:
         """Log a received frame (decoded by :meth:`_decode`) and track the drive's state; returns its name."""
+        if type(decoded) is tuple:  # the common case first: a frame of the drive, decoded
+            name, signals = decoded
+            if name in self._own:
+                return None  # our own frame echoed back (udp_multicast does this)
+            self._log(msg, timestamp, is_rx=True)
+            self.frames_received += 1
+            if name == "Heartbeat" or name == "ParamResponse":
+                self._track(name, signals, timestamp)
+            return name
         if isinstance(decoded, FrameError):
             if decoded.name in self._own:
                 return None
@@ -265,11 +274,10 @@ class Supervisor:
             self._log(msg, timestamp, is_rx=True)
             self.frames_received += 1
             return None
-        name, signals = decoded
-        if name in self._own:
-            return None  # our own frame echoed back (udp_multicast does this)
-        self._log(msg, timestamp, is_rx=True)
-        self.frames_received += 1
+        raise TypeError(f"not a decoded frame: {decoded!r}")  # pragma: no cover - _decode returns no other
+
+    def _track(self, name: str, signals: dict[str, float | int], timestamp: float) -> None:
+        """The drive's state from its Heartbeat, parameter answers from ParamResponse."""
         if name == "Heartbeat":
             self.heartbeat = signals
             state = State(int(signals["State"]))
@@ -281,7 +289,6 @@ class Supervisor:
                 self._rx_errors_base = self.rx_error_counts()
         elif name == "ParamResponse":
             self.param_replies[int(signals["Index"])] = (int(signals["Status"]), float(signals["Value"]))
-        return name
 
     # --- advancing time ---------------------------------------------------------------------------
     def advance(self, slices: int = 1) -> None:

@@ -363,7 +363,7 @@ class DriveNode:
     def _publish(self, slice_number: int) -> None:
         for name, period in self._cyclic.items():
             if period and slice_number % period == 0:
-                self._send_cyclic(name)
+                self._send_values(name, self.telemetry(name))  # _send_cyclic, inline: every slice
 
     def trip(self, code: int) -> None:
         """Open the bridge at once and latch fault ``code`` (lockstep host stalled)."""
@@ -392,12 +392,6 @@ class DriveNode:
         self.send_heartbeat()
 
     # --- sending --------------------------------------------------------------------------------
-    def _transmit(self, frame: can.Message) -> None:
-        try:
-            self.bus.send(frame)
-        except can.CanError:
-            self.tx_errors += 1  # a full queue or bus-off must not stop the MCU
-
     def _send(self, name: str, **signals: float | int) -> None:
         self._send_values(name, signals)
 
@@ -408,7 +402,11 @@ class DriveNode:
             if not isfinite(v):
                 values = {k: (v if isfinite(v) else 0) for k, v in values.items()}
                 break
-        self._transmit(self.codec.encode_saturated_from(name, values))
+        frame = self.codec.encode_saturated_from(name, values)
+        try:  # _transmit, inline: every frame of the drive passes here
+            self.bus.send(frame)
+        except can.CanError:
+            self.tx_errors += 1
 
     def send_heartbeat(self) -> None:
         self._send_heartbeat(self.core.state)
@@ -457,6 +455,3 @@ class DriveNode:
             load, speed = self.core.bench.status()
             return {"LoadTorque": load, "TrueSpeed": speed}
         raise ConfigError(f'no telemetry source for cyclic message "{name}"')
-
-    def _send_cyclic(self, name: str) -> None:
-        self._send_values(name, self.telemetry(name))
