@@ -325,8 +325,8 @@ def test_asc_and_blf_logs_work_and_analyze_gives_the_same_metrics(can_runs, tmp_
 # --- Ctrl-C ----------------------------------------------------------------------------------------
 LONG_SCENARIO = """\
 name = "long_run"
-description = "30 s at 100 rad/s: long enough to be interrupted"
-duration_s = 30.0
+description = "300 s at 100 rad/s: long enough to be interrupted (the embedded lockstep run plays ~30 drive-s/s)"
+duration_s = 300.0
 controllers = ["ptasmsc-v2"]
 
 [[speed]]
@@ -337,7 +337,7 @@ target_rad_s = 100.0
 name = "steady"
 event = "steady"
 t_start_s = 1.0
-t_end_s = 30.0
+t_end_s = 300.0
 metrics = ["tracking_std_rad_s"]
 """
 
@@ -363,7 +363,7 @@ def test_a_signal_brings_the_drive_down_and_leaves_a_complete_analysable_log(tmp
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.05)
         time.sleep(1.0)
-        assert proc.poll() is None, "the 30 s run ended by itself"
+        assert proc.poll() is None, "the 300 s run ended by itself"
         proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=30)
     finally:
@@ -402,4 +402,4 @@ def test_a_signal_brings_the_drive_down_and_leaves_a_complete_analysable_log(tmp
     analysed = json.loads(done.stdout)
     assert analysed["coverage"]["samples"] > 500 and analysed["coverage"]["windows_not_covered"] == ["steady"]
     assert meta["frames"] == len(frames)
-    assert math.isclose(meta["duration_s"], 30.0)
+    assert math.isclose(meta["duration_s"], 300.0)
