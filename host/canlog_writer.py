@@ -20,6 +20,9 @@ def _candump_channel(channel: object) -> str:
     return str(channel)
 
 
+_DIRECTION = {True: " R\n", False: " T\n"}
+
+
 class FrameLog:
     """Frames to ``writer`` (a python-can writer), each stamped ``timestamp`` and on ``channel``."""
 
@@ -44,7 +47,7 @@ class FrameLog:
                 fid = msg.arbitration_id
                 ident = f"{fid:08X}" if msg.is_extended_id else f"{fid:03X}"
                 head = self._heads[key] = f") {self._channel_text} {ident}#"
-            w.file.write(f"({timestamp:f}{head}{msg.data.hex().upper()}{' R' if is_rx else ' T'}\n")
+            w.file.write(f"({timestamp:f}{head}{msg.data.hex().upper()}{_DIRECTION[is_rx]}")
             return
         self.writer.on_message_received(
             can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,

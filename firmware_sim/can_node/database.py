@@ -509,6 +509,9 @@ class Codec:
         self._by_node_key = {fid | (_EXTENDED_KEY if self._by_name[name].bus == "bench" else 0): self._by_name[name]
                              for name, fid in self._frame_ids.items()}
         """This node's messages by frame id (| _EXTENDED_KEY for a 29-bit id): the receive path's lookup."""
+        self._rx_fast = {key: (e.message.name, e.packer.unpack_in_range) for key, e in self._by_node_key.items()
+                         if e.packer is not None and e.packer.unpack_in_range is not None}
+        """(name, range-checked unpacker) of this node's messages by id key: the reader's path."""
         self._saturated_tx = {name: (e.packer.pack_saturated, self._frame_ids[name], e.bus == "bench")
                               for name, e in self._by_name.items()
                               if e.packer is not None and e.packer.pack_saturated is not None}
@@ -692,13 +695,13 @@ class Codec:
         (a reader that only looks, as a host logging the drive's frames: same checks, same errors)."""
         if not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd) and msg.dlc == DLC:  # the common case
             fid = msg.arbitration_id
-            entry = self._by_node_key.get(fid | _EXTENDED_KEY if msg.is_extended_id else fid)
-            if entry is not None and entry.packer is not None and entry.packer.unpack_in_range is not None:
+            fast = self._rx_fast.get(fid | _EXTENDED_KEY if msg.is_extended_id else fid)
+            if fast is not None:
                 data = msg.data
                 if len(data) == DLC:
-                    signals = entry.packer.unpack_in_range(bytes(data))
+                    signals = fast[1](data)
                     if signals is not None:
-                        return entry.message.name, signals
+                        return fast[0], signals
         parts = self._decode_parts(msg, False)  # anything else: every check, in order, with its error
         return None if parts is None else (parts[0].message.name, parts[3])
 

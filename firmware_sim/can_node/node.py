@@ -443,6 +443,9 @@ class DriveNode:
             i_q = float(fw["i_q"][0])
             return {"Iq": i_q, "IqRef": float(fw["i_q_ref"][0]), "Id": float(fw["i_d"][0]),
                     "Torque": i_q * (d.motor_est or d.motor).K_t}
+        if name == "BenchStatus":  # before the 10 ms and 100 ms ones: it goes out every slice
+            load, speed = self.core.bench.status()
+            return {"LoadTorque": load, "TrueSpeed": speed}
         if name == "TelemetryVoltage":
             return {"Vd": float(fw["v_d"][0]), "Vq": float(fw["v_q"][0]), "Vdc": float(self._v_dc[0])}
         if name == "TelemetryTime":
@@ -451,7 +454,4 @@ class DriveNode:
             load_pct, p99 = self.core.mcu_load()
             return {"TickLoadPct": load_pct, "Overruns": min(self.core.overruns, 0xFFFF),
                     "LateSlices": min(self.core.late_slices, 0xFFFF), "TickUsP99": p99}
-        if name == "BenchStatus":
-            load, speed = self.core.bench.status()
-            return {"LoadTorque": load, "TrueSpeed": speed}
         raise ConfigError(f'no telemetry source for cyclic message "{name}"')
