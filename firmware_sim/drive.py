@@ -201,7 +201,7 @@ class Drive:
 
         Takes effect on the next speed-loop tick; off returns to the speed controller.
         """
-        self.fw_state[0]["torque_mode"] = int(bool(on))
+        self.fw_state["torque_mode"][0] = int(bool(on))  # column, then element: every slice, cheaply
 
     def set_torque_ref(self, torque_nm: float) -> None:
         """The torque reference T* (N·m) of torque mode, clipped to ±torque limit, then to ±current limit."""
@@ -215,7 +215,7 @@ class Drive:
 
     @property
     def torque_mode(self) -> bool:
-        return bool(self.fw_state[0]["torque_mode"])
+        return bool(self.fw_state["torque_mode"][0])
 
     def set_plant_shift(self, shift: PlantShift) -> None:
         """Set the true plant parameters to the nominal motor times the factors in ``shift``."""
@@ -315,24 +315,24 @@ class Drive:
     @property
     def time_s(self) -> float:
         """Drive time (s) = ticks × T_s."""
-        return float(self.fw_state[0]["ticks"]) * self.cfg.T_s
+        return float(self.fw_state["ticks"][0]) * self.cfg.T_s
 
     @property
     def ticks(self) -> int:
-        return int(self.fw_state[0]["ticks"])
+        return int(self.fw_state["ticks"][0])  # column, then element: half the cost of record, then field
 
     @property
     def fault(self) -> int:
         """Latched fault code (firmware_sim.mcu.layout.FAULT_*), 0 if none."""
-        return int(self.fw_state[0]["fault"])
+        return int(self.fw_state["fault"][0])
 
     @property
     def enabled(self) -> bool:
-        return bool(self.fw_state[0]["enabled"])
+        return bool(self.fw_state["enabled"][0])
 
     def firmware_value(self, name: str) -> float:
         """A firmware state field (measured speed, i_q*, voltages ...), as a Python float."""
-        return float(self.fw_state[0][name])
+        return float(self.fw_state[name][0])
 
     def plant_value(self, name: str) -> float:
         """A plant state field (true speed, currents, torque ...), as a Python float."""

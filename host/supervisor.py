@@ -3,9 +3,12 @@
 Every frame the host sends or receives goes to a python-can writer (candump ``.log`` by default;
 ``.asc``/``.blf`` by the file's suffix). Time stamps:
 
-- ``lockstep``: drive time. A frame sent before SYNC k is stamped with the drive time at the start
-  of slice k, frames the drive sends during the slice with the drive time at its end, all offset by
-  the wall-clock epoch of the run. A lockstep log therefore replays at the real rate.
+- ``lockstep``: drive time. A frame the host sends before slice k is stamped with the drive time at
+  the start of slice k, frames the drive sends during the slice with the drive time at its end, all
+  offset by the wall-clock epoch of the run. A lockstep log therefore replays at the real rate. On the
+  embedded link one SYNC covers several slices while the host sends nothing in between
+  (:attr:`SupervisorCfg.max_sync_slices`); the link says which slice each drive frame belongs to, so
+  the log is that of one SYNC per slice without the extra SYNCs.
 - ``realtime``: the interface's receive time stamps and the wall clock at send.
 
 A sidecar ``<log>.meta.json`` records the scenario, the controller, the node id and ``t0``, the
@@ -25,8 +28,9 @@ import can
 import numpy as np
 
 from firmware_sim.can_node.cia402 import Controlword, State
-from firmware_sim.can_node.database import Codec, Decoded, FrameError
+from firmware_sim.can_node.database import Codec, FrameError
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES
+from host.canlog_writer import FrameLog
 from host.errors import HostError
 from host.limits import check_drive_limits
 from host.scenario import Scenario
@@ -42,6 +46,10 @@ READBACK = {"current_limit_a": 0x0001, "speed_limit_rad_s": 0x0004, "tick_hz": 0
 
 FIRST_SYNC_RESEND_S = 0.5
 """Wall seconds after which the first SYNC of a session, unanswered, is sent once more."""
+
+
+Received = tuple[str, dict[str, float | int]]
+"""A frame of the drive as the host reads it: (message name, signals), from :meth:`Codec.decode_signals`."""
 
 
 class LogWriteError(HostError):
@@ -105,6 +113,16 @@ class SupervisorCfg:
     """Wall seconds to wait for a SYNC answer or a state change before giving up."""
     stop_timeout_s: float = 2.0
     """Drive seconds allowed for the quick stop at the end."""
+    max_sync_slices: int = 50
+    """Most slices one lockstep ``BenchSync`` covers while the host has nothing to send in between
+    (1: one SYNC per slice, the log of before). Used only on a bus whose frames name their slice
+    (``slice_stamps``: the embedded lockstep link), so every frame keeps the time stamp of a
+    one-slice-per-SYNC run; on any other bus a SYNC covers one slice."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.max_sync_slices <= 0xFFFF // max(1, self.slice_ticks):
+            raise HostError(f"max_sync_slices must be 1..{0xFFFF // max(1, self.slice_ticks)} (BenchSync.Ticks is "
+                            f"16 bits), got {self.max_sync_slices}")
 
     @property
     def slice_ticks(self) -> int:
@@ -174,6 +192,7 @@ class Supervisor:
         self.log_path = Path(log_path)
         check_log_suffix(self.log_path)
         self._writer = open_frame_log(self.log_path, log_channel)
+        self._frames = FrameLog(self._writer, log_channel)
         self._log_channel = log_channel
         self._own = {m.name for db in (self.codec.drive_db, self.codec.bench_db) for m in db.messages
                      if "Host" in m.senders}
@@ -197,19 +216,20 @@ class Supervisor:
         self._silent = False
         self._synced = False
         self._rx_errors_base: dict[str, int] | None = None
+        self._slice_stamps = self.cfg.pacing == "lockstep" and getattr(bus, "slice_stamps", False) is True
+        self.sync_slices = self.cfg.max_sync_slices if self._slice_stamps else 1
+        """Most slices per SYNC on this bus (see :attr:`SupervisorCfg.max_sync_slices`)."""
+        self._state_stamp: float | None = None
 
     # --- logging and sending --------------------------------------------------------------------
     def _stamp(self) -> float:
         return self.epoch + self.drive_time_s if self.cfg.pacing == "lockstep" else time.time()
 
     def _log(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
-        entry = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                            data=msg.data, is_rx=is_rx, channel=self._log_channel)
         if self.log_error is not None:
             return  # logging failed earlier: keep driving (bring-down must complete), stop writing
         try:
-            self._writer.on_message_received(entry)
+            self._frames.write(msg, timestamp, is_rx)
         except OSError as exc:
             self.log_error = exc
             raise LogWriteError(f"{self.log_path}: cannot write the log: {exc}") from None
@@ -226,41 +246,58 @@ class Supervisor:
             raise HostError(f'cannot send "{name}" on the bus: {exc}') from None
         self._log(msg, self._stamp(), is_rx=False)
 
-    def _decode(self, msg: can.Message) -> Decoded | FrameError | None:
+    def _decode(self, msg: can.Message) -> Received | FrameError | None:
         """Decode a received frame once (no E2E check: the host only reads the drive's frames)."""
-        return self.codec.decode_or_error(msg, e2e=False)
+        try:
+            return self.codec.decode_signals(msg)
+        except FrameError as exc:
+            return exc
 
-    def _take(self, msg: can.Message, timestamp: float, decoded: Decoded | FrameError | None) -> str | None:
+    def _take(self, msg: can.Message, timestamp: float, decoded: Received | FrameError | None) -> str | None:
         """Log a received frame (decoded by :meth:`_decode`) and track the drive's state; returns its name."""
+        if type(decoded) is tuple:  # the common case first: a frame of the drive, decoded
+            name, signals = decoded
+            if name in self._own:
+                return None  # our own frame echoed back (udp_multicast does this)
+            self._log(msg, timestamp, is_rx=True)
+            self.frames_received += 1
+            if name == "Heartbeat" or name == "ParamResponse":
+                self._track(name, signals, timestamp)
+            return name
         if isinstance(decoded, FrameError):
             if decoded.name in self._own:
                 return None
             self.rx_undecodable += 1
             self._log(msg, timestamp, is_rx=True)
             return None
-        if decoded is not None and decoded.name in self._own:
-            return None  # our own frame echoed back (udp_multicast does this)
-        self._log(msg, timestamp, is_rx=True)
-        self.frames_received += 1
         if decoded is None:
+            self._log(msg, timestamp, is_rx=True)
+            self.frames_received += 1
             return None
-        if decoded.name == "Heartbeat":
-            self.heartbeat = decoded.signals
-            self.state = State(int(decoded.signals["State"]))
-            self.fault_code = int(decoded.signals["FaultCode"])
+        raise TypeError(f"not a decoded frame: {decoded!r}")  # pragma: no cover - _decode returns no other
+
+    def _track(self, name: str, signals: dict[str, float | int], timestamp: float) -> None:
+        """The drive's state from its Heartbeat, parameter answers from ParamResponse."""
+        if name == "Heartbeat":
+            self.heartbeat = signals
+            state = State(int(signals["State"]))
+            if state != self.state:
+                self._state_stamp = timestamp
+            self.state = state
+            self.fault_code = int(signals["FaultCode"])
             if self._rx_errors_base is None:
                 self._rx_errors_base = self.rx_error_counts()
-        elif decoded.name == "ParamResponse":
-            self.param_replies[int(decoded.signals["Index"])] = (int(decoded.signals["Status"]),
-                                                                 float(decoded.signals["Value"]))
-        return decoded.name
+        elif name == "ParamResponse":
+            self.param_replies[int(signals["Index"])] = (int(signals["Status"]), float(signals["Value"]))
 
     # --- advancing time ---------------------------------------------------------------------------
     def advance(self, slices: int = 1) -> None:
         """Let ``slices`` slices of drive time pass: SYNC in lockstep, sleep (receiving) in real time."""
         if self.cfg.pacing == "lockstep":
-            for _ in range(slices):
-                self._sync()
+            while slices > 0:
+                covered = min(slices, self.sync_slices)
+                self._sync(covered)
+                slices -= covered
         else:  # absolute deadlines, so per-slice overhead does not accumulate as drift
             now = time.monotonic()
             if self._rt_deadline is None or now - self._rt_deadline > 0.1:
@@ -278,42 +315,60 @@ class Supervisor:
             self._take(msg, msg.timestamp or time.time(), self._decode(msg))
             msg = self.bus.recv(timeout=0.0)
 
-    def _sync(self) -> None:
-        """One lockstep slice: SYNC, then every frame up to its BenchSyncDone.
+    def _sync(self, slices: int = 1) -> None:
+        """``slices`` lockstep slices: one SYNC, then every frame up to its BenchSyncDone.
 
-        Received frames are stamped with the drive time of the next BenchSyncDone (the end of the
-        slice they belong to, from the drive's own clock), so a late answer to an earlier, interrupted
-        SYNC keeps its own time. Whatever ends the wait (an answer, a time-out, a signal), every frame
-        received is logged.
+        Received frames are stamped with the drive time at the end of the slice they belong to: on a
+        bus whose frames name their slice (``slice_stamps``) that slice's end, otherwise that of the next
+        BenchSyncDone (from the drive's own clock: a SYNC then covers one slice), so a late answer to an
+        earlier, interrupted SYNC keeps its own time. Whatever ends the wait (an answer, a time-out, a
+        signal), every frame received is logged.
         """
         self._seq = (self._seq + 1) & 0xFFFF
-        self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
-        pending: list[tuple[can.Message, Decoded | FrameError | None]] = []
+        ticks = slices * self.cfg.slice_ticks
+        self.send("BenchSync", Ticks=ticks, Sequence=self._seq)
+        bus = self.bus
+        tagged = self._slice_stamps
+        epoch = self.epoch
+        pending: list[tuple[can.Message, Received | FrameError | None]] = []
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         # the session's first SYNC may be an E2E counter jump for a drive that served another session:
         # rejected, after which the drive resynchronises; it is sent once more if no answer comes soon
         resend_at = time.monotonic() + FIRST_SYNC_RESEND_S if not self._synced else None
+        sync_done_id = self.codec.frame_id("BenchSyncDone")
+        decode = self.codec.decode_signals  # :meth:`_decode`, inline: once per frame
         try:
             while True:
-                wait = deadline if resend_at is None else min(deadline, resend_at)
-                msg = self.bus.recv(timeout=max(0.0, wait - time.monotonic()))
+                msg = bus.recv(timeout=0.0)  # in lockstep on the link the answers are already waiting
+                if msg is None:
+                    wait = deadline if resend_at is None else min(deadline, resend_at)
+                    msg = bus.recv(timeout=max(0.0, wait - time.monotonic()))
                 if msg is None and resend_at is not None and time.monotonic() < deadline:
                     resend_at = None
-                    self.send("BenchSync", Ticks=self.cfg.slice_ticks, Sequence=self._seq)
+                    self.send("BenchSync", Ticks=ticks, Sequence=self._seq)
                     continue
                 if msg is None:
                     self._silent = True
                     raise HostError(f"the drive (node {self.cfg.node_id}) did not answer SYNC {self._seq} within "
                                     f"{self.cfg.reply_timeout_s:g} s: is it running with --pacing lockstep?")
-                decoded = self._decode(msg)
-                if isinstance(decoded, Decoded) and decoded.name == "BenchSyncDone":
-                    self.drive_time_s = float(decoded.signals["DriveTimeUs"]) * 1e-6  # the drive's own clock
+                try:
+                    decoded: Received | FrameError | None = decode(msg)
+                except FrameError as exc:
+                    decoded = exc
+                slice_end_us = bus.last_slice_end_us if tagged else None  # type: ignore[attr-defined]
+                if slice_end_us is not None:  # its slice has ended: log it now, with that slice's end
+                    self._take(msg, epoch + float(slice_end_us) * 1e-6, decoded)
+                    continue
+                if msg.arbitration_id == sync_done_id and isinstance(decoded, tuple) \
+                        and decoded[0] == "BenchSyncDone":
+                    done = decoded[1]
+                    self.drive_time_s = float(done["DriveTimeUs"]) * 1e-6  # the drive's own clock
                     stamp = self._stamp()
                     for m, d in pending:
                         self._take(m, stamp, d)
                     pending.clear()
                     self._take(msg, stamp, decoded)
-                    if int(decoded.signals["Sequence"]) == self._seq:
+                    if int(done["Sequence"]) == self._seq:
                         self._synced = True
                         return
                 else:
@@ -473,7 +528,16 @@ class Supervisor:
         amps = dict(sc.cogging.amplitudes_nm) if sc.cogging is not None else {}
         self.send("BenchCogging", Harmonic6Amp=amps.get(6, 0.0), Harmonic12Amp=amps.get(12, 0.0))
         ref, rate, load, sine_k = profile.ref.tolist(), profile.rate.tolist(), profile.load.tolist(), profile.sine_k
-        for k in range(n):
+        shifts = profile.shifts
+        # Slices run in runs of up to sync_slices per SYNC: a run ends before a slice at whose start the
+        # host sends something, so every host frame goes out at the same drive time as with one SYNC per
+        # slice, and the drive's frames are the same (stamped with their own slice's end). Between the
+        # slices where the profile changes (events) only the periodic streams can be due.
+        most = self.sync_slices
+        events = self._profile_events(profile)
+        e = 0
+        k = 0
+        while k < n:
             setpoint = (ref[k], int(rate[k]))
             if setpoint != last_setpoint or k - last_setpoint_k >= per_setpoint:
                 self.send("SpeedSetpoint", SpeedRef=setpoint[0], AccelFeedForward=setpoint[1])
@@ -488,19 +552,51 @@ class Supervisor:
                           SineFrequency=sine.freq_hz if sine else 0.0, SineEnable=int(sine is not None),
                           SinePhaseReset=int(k == sine_k))
                 last_load = load[k]
-            shift = profile.shifts.get(k)
+            shift = shifts.get(k)
             if shift is not None:
                 s = shift
                 self.send("BenchPlantShift", RsFactor=s.R_s, LFactor=s.L, PsiFactor=s.psi_f,  # type: ignore[attr-defined]
                           JFactor=s.J, BFactor=s.B)  # type: ignore[attr-defined]
-            self.advance(1)
-            if progress is not None:
-                progress.update(1)  # type: ignore[attr-defined]
-            if self.state is not None and self.state != State.OPERATION_ENABLED:
-                raise HostError(f"the drive left operation enabled at t = {k * self.cfg.slice_s:.3f} s: "
-                                f"{self._state_text()}")
-            self.check_refusals()
+            while events[e] <= k:
+                e += 1
+            quiet_until = min(events[e], last_setpoint_k + per_setpoint, last_command_k + per_command)
+            while True:  # slices k .. quiet_until - 1: the host sends nothing before any of them but the first
+                covered = min(most, quiet_until - k)
+                self._play_slices(k, covered, progress)
+                k += covered
+                if k >= quiet_until:
+                    break
         return t0
+
+    @staticmethod
+    def _profile_events(profile: Profile) -> list[int]:
+        """Slices at whose start the profile may make the host send something besides its periodic streams
+        (slice 0, a change of the setpoint or the load, the sine's start, a plant shift), then ``slices``."""
+        n = profile.slices
+        change = np.zeros(n + 1, dtype=bool)
+        change[0] = change[n] = True
+        if n > 1:  # NaN != NaN: a NaN in a profile is an event every slice, as the host sends it every slice
+            change[1:n] = ((profile.ref[1:] != profile.ref[:-1]) | (profile.rate[1:] != profile.rate[:-1])
+                           | (profile.load[1:] != profile.load[:-1]))
+        for k in (profile.sine_k, *profile.shifts):
+            if 0 <= k < n:
+                change[k] = True
+        return np.flatnonzero(change).tolist()
+
+    def _play_slices(self, first: int, count: int, progress: object | None) -> None:
+        """Run slices ``first`` .. ``first + count - 1`` of the play (one SYNC on a slice-stamped bus), then
+        check that the drive stayed in operation enabled and took every frame of the host."""
+        self._state_stamp = None
+        self.advance(count)
+        if progress is not None:
+            progress.update(count)  # type: ignore[attr-defined]
+        if self.state is not None and self.state != State.OPERATION_ENABLED:
+            k = first + count - 1
+            if self._state_stamp is not None and self.t0 is not None:  # the slice that reported the change
+                k = min(k, max(first, int(round((self._state_stamp - self.t0) / self.cfg.slice_s)) - 1))
+            raise HostError(f"the drive left operation enabled at t = {k * self.cfg.slice_s:.3f} s: "
+                            f"{self._state_text()}")
+        self.check_refusals()
 
     def bring_down(self) -> None:
         """Quick stop (ramp to standstill), then disable voltage. Safe to call more than once.

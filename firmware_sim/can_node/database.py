@@ -244,61 +244,128 @@ class _Field:
     to_scaled: Callable[..., int | float]
 
 
+def _to_raw_source(f: _Field, conversion: object, value: str, env: dict[str, object]) -> str:
+    """Python expression of cantools' ``numeric_scaled_to_raw`` for ``conversion`` applied to ``value``:
+    the same operations on the same constants as cantools (so the same rounding), inlined for the two
+    plain conversions; any other conversion (value tables ...) calls cantools' own method."""
+    kind = type(conversion)
+    if kind is cantools.database.conversion.IdentityConversion:
+        return value if conversion.is_float else f"round({value})"  # type: ignore[attr-defined]
+    if kind is cantools.database.conversion.LinearConversion:
+        expr = f"({value} - {conversion.offset!r}) / {conversion.scale!r}"  # type: ignore[attr-defined]
+        return expr if conversion.is_float else f"round({expr})"  # type: ignore[attr-defined]
+    env[f"to_raw_{f.name}"] = f.to_raw
+    return f"to_raw_{f.name}({value})"
+
+
+def _to_scaled_source(f: _Field, conversion: object, raw: str, env: dict[str, object]) -> str:
+    """Python expression of cantools' ``raw_to_scaled(raw, decode_choices=False)`` (see :func:`_to_raw_source`)."""
+    kind = type(conversion)
+    if kind is cantools.database.conversion.IdentityConversion:
+        return raw
+    if kind is cantools.database.conversion.LinearConversion:
+        return f"{raw} * {conversion.scale!r} + {conversion.offset!r}"  # type: ignore[attr-defined]
+    env[f"to_scaled_{f.name}"] = f.to_scaled
+    return f"to_scaled_{f.name}({raw}, False)"
+
+
 class _Packer:
     """The payload layout of one message, built once from its cantools definition.
 
     The DBC stays the only source of the layout: start bits, lengths, signedness, float types and the
-    conversions (cantools' own ``numeric_scaled_to_raw`` / ``raw_to_scaled``, so rounding is cantools')
-    all come from the loaded message; only the bit packing is done here, as one integer, instead of by
-    cantools' general (validating, big- and little-endian) codec. ``tests/test_packers.py`` checks it
-    against cantools on every message, on edge and random values.
+    conversions (cantools' own arithmetic on cantools' constants, so rounding is cantools') all come
+    from the loaded message; only the bit packing is done here, as one integer, instead of by
+    cantools' general (validating, big- and little-endian) codec. :meth:`pack` and :meth:`unpack` are
+    generated once per message from those definitions (one straight-line function each, no loop over
+    the signals). ``tests/test_packers.py`` checks them against cantools on every message, on edge and
+    random values.
     """
 
-    def __init__(self, message: DbcMessage) -> None:
+    def __init__(self, message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None,
+                 saturate: Mapping[str, tuple[float, float, int | float, int | float]] | None = None) -> None:
         self.length = message.length
         fields = []
+        conversions = []
         for s in message.signals:
             if s.byte_order != "little_endian" or s.multiplexer_ids or s.is_multiplexer:
                 raise ValueError(f'signal {s.name} of "{message.name}": only plain little-endian signals')
+            if not s.name.isidentifier():
+                raise ValueError(f'signal {s.name} of "{message.name}": not a Python identifier')
             fmt = None
             if s.is_float:
                 fmt = {32: "<f", 64: "<d"}[s.length]
             fields.append(_Field(s.name, s.start, s.length, s.is_signed, fmt, s.conversion.numeric_scaled_to_raw,
                                  s.conversion.raw_to_scaled))
+            conversions.append(s.conversion)
         self.fields = tuple(fields)
         self.names = frozenset(f.name for f in fields)
-
-    def pack(self, values: Mapping[str, int | float]) -> bytes:
-        """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
-        word = 0
-        for f in self.fields:
-            raw = f.to_raw(values[f.name])
+        env: dict[str, object] = {"struct": struct, "int_from_bytes": int.from_bytes}
+        pack_lines = ["def pack(values):", "    word = 0"]
+        unpack_lines = ["def unpack(data):", "    word = int_from_bytes(data, 'little')"]
+        checks: list[str | None] = []  # after each value of unpack: its range check in unpack_in_range
+        for i, (f, conversion) in enumerate(zip(fields, conversions, strict=True)):
+            mask = (1 << f.length) - 1
+            raw = _to_raw_source(f, conversion, f"values[{f.name!r}]", env)
             if f.float_format is not None:
-                bits = int.from_bytes(struct.pack(f.float_format, raw), "little")
+                pack_lines.append(f"    word |= int_from_bytes(struct.pack({f.float_format!r}, {raw}), 'little') "
+                                  f"<< {f.shift}")
+                unpack_lines.append(f"    raw = struct.unpack({f.float_format!r}, ((word >> {f.shift}) & {mask})"
+                                    f".to_bytes({f.length // 8}, 'little'))[0]")
             else:
-                bits = int(raw) & ((1 << f.length) - 1)
-            word |= bits << f.shift
-        return word.to_bytes(self.length, "little")
-
-    def unpack(self, data: bytes) -> dict[str, int | float]:
+                pack_lines.append(f"    word |= (int({raw}) & {mask}) << {f.shift}")
+                unpack_lines.append(f"    raw = (word >> {f.shift}) & {mask}")
+                if f.signed:
+                    unpack_lines.append(f"    if raw >> {f.length - 1}:")
+                    unpack_lines.append(f"        raw -= {1 << f.length}")
+            unpack_lines.append(f"    v{i} = {_to_scaled_source(f, conversion, 'raw', env)}")
+            checks.extend([None] * (len(unpack_lines) - len(checks) - 1))
+            if accept is not None:
+                low, high = accept[f.name]
+                checks.append(f"    if not {float(low)!r} <= v{i} <= {float(high)!r}:\n        return None")
+            else:
+                checks.append(None)
+        pack_lines.append(f"    return word.to_bytes({self.length}, 'little')")
+        saturated_lines: list[str] = []
+        if saturate is not None:  # pack(values clamped to [low, high]: below low -> minimum, above high -> maximum)
+            saturated_lines = ["def pack_saturated(values):", f"    if len(values) != {len(fields)}:",
+                               "        return None", "    word = 0"]
+            for f, pack_line in zip(fields, pack_lines[2:-1], strict=True):
+                low, high, minimum, maximum = saturate[f.name]
+                saturated_lines += [f"    v = values.get({f.name!r}, None)",
+                                    "    if (type(v) is not float and type(v) is not int) or v != v:",
+                                    "        return None",  # missing, not a plain number, or NaN: the general path
+                                    f"    if not {float(low)!r} <= v <= {float(high)!r}:",
+                                    f"        v = {minimum!r} if v < {float(low)!r} else {maximum!r}",
+                                    pack_line.replace(f"values[{f.name!r}]", "v")]  # the line of pack, on v
+            saturated_lines.append(pack_lines[-1])
+        result = "    return {" + ", ".join(f"{f.name!r}: v{i}" for i, f in enumerate(fields)) + "}"
+        checked_lines = ["def unpack_in_range(data):"] + [
+            line + ("" if check is None else "\n" + check) for line, check in zip(unpack_lines[1:], checks[1:],
+                                                                                 strict=True)]
+        unpack_lines.append(result)
+        checked_lines.append(result)
+        source = "\n".join(pack_lines + unpack_lines + (checked_lines if accept is not None else [])
+                            + saturated_lines)
+        exec(compile(source, f"<packer of {message.name}>", "exec"), env)  # source built above from the DBC only
+        self.pack: Callable[[Mapping[str, int | float]], bytes] = env["pack"]  # type: ignore[assignment]
+        """Payload of physical ``values`` (every signal, numbers in range: the caller checked)."""
+        self.unpack: Callable[[bytes], dict[str, int | float]] = env["unpack"]  # type: ignore[assignment]
         """Physical values of a payload of the message's length (value tables as plain ints)."""
-        word = int.from_bytes(data, "little")
-        out: dict[str, int | float] = {}
-        for f in self.fields:
-            raw = (word >> f.shift) & ((1 << f.length) - 1)
-            if f.float_format is not None:
-                out[f.name] = f.to_scaled(struct.unpack(f.float_format, raw.to_bytes(f.length // 8, "little"))[0],
-                                          False)
-                continue
-            if f.signed and raw >> (f.length - 1):
-                raw -= 1 << f.length
-            out[f.name] = f.to_scaled(raw, False)
-        return out
+        self.unpack_in_range: Callable[[bytes], dict[str, int | float] | None] | None = env.get(
+            "unpack_in_range")  # type: ignore[assignment]
+        """:attr:`unpack`, or None if a value is outside its ``accept`` range [low, high] (or NaN); None
+        when built without ``accept``."""
+        self.pack_saturated: Callable[[Mapping[str, object]], bytes | None] | None = env.get(
+            "pack_saturated")  # type: ignore[assignment]
+        """:attr:`pack` of every signal's value clamped by ``saturate`` ((low, high, minimum, maximum): below
+        low it is minimum, above high maximum); None if a signal is missing, extra, not an int or float, or
+        NaN. None when built without ``saturate``."""
 
 
-def _packer(message: DbcMessage) -> _Packer | None:
+def _packer(message: DbcMessage, accept: Mapping[str, tuple[float, float]] | None = None,
+            saturate: Mapping[str, tuple[float, float, int | float, int | float]] | None = None) -> _Packer | None:
     try:
-        return _Packer(message)
+        return _Packer(message, accept, saturate)
     except (ValueError, KeyError):
         return None  # a layout the packer does not cover: cantools' codec serves it
 
@@ -334,11 +401,50 @@ def _entry(message: DbcMessage, bus: Which) -> _Entry:
                        big if s.maximum is None else float(s.maximum)) for s in message.signals}
     accept = tuple((name, -big if low is None else low - tol, big if high is None else high + tol)
                    for name, low, high, tol in limits)
-    return _Entry(message, bus, protected, limits, _packer(message),
+    saturate = None if protected else {  # what encode_saturated does to each value (unprotected messages)
+        s.name: (*bounds[s.name], s.minimum, s.maximum) for s in message.signals}
+    return _Entry(message, bus, protected, limits,
+                  _packer(message, {name: (low, high) for name, low, high in accept}, saturate),
                   frozenset(names - set(E2E_SIGNALS)) if protected else frozenset(names), bounds, accept)
 
 
+def _message_factory() -> Callable[[int, bytes, bool], can.Message]:
+    """``make(frame_id, data, extended)``: a classic 8-byte data frame to send (``is_rx`` False, no time stamp),
+    as ``can.Message(arbitration_id=..., data=..., is_extended_id=..., dlc=8, ...)`` builds it, at a third of
+    the cost (the slots set directly). Checked against ``can.Message.__init__`` here, slot by slot: a
+    python-can whose Message has other slots gets ``__init__`` itself."""
+    new, message = can.Message.__new__, can.Message
+
+    def direct(frame_id: int, data: bytes, extended: bool) -> can.Message:
+        m = new(message)
+        m.timestamp = 0.0
+        m.arbitration_id = frame_id
+        m.is_extended_id = extended
+        m.is_remote_frame = m.is_error_frame = m.is_fd = m.is_rx = m.bitrate_switch = False
+        m.error_state_indicator = False
+        m.channel = None
+        m.data = bytearray(data)
+        m.dlc = DLC
+        return m
+
+    def by_init(frame_id: int, data: bytes, extended: bool) -> can.Message:
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended, dlc=DLC,
+                           is_remote_frame=False, is_fd=False, is_rx=False)
+
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    try:
+        a, b = direct(0x123, bytes(range(8)), True), by_init(0x123, bytes(range(8)), True)
+        same = all(getattr(a, s) == getattr(b, s) and type(getattr(a, s)) is type(getattr(b, s)) for s in slots)
+    except AttributeError:
+        same = False
+    return direct if same else by_init
+
+
+_new_frame = _message_factory()
+
 _PLAIN_NUMBERS = (int, float)
+_EXTENDED_KEY = 1 << 29
+"""Added to a 29-bit frame id in id-keyed lookups, so a 29-bit id never meets an 11-bit one."""
 
 
 def _plain_in_range(entry: _Entry, values: Mapping[str, object]) -> bool:
@@ -400,6 +506,16 @@ class Codec:
         self._tx_counter: dict[str, int] = {}
         self._checkers: dict[tuple[str, int], E2EReceiver] = {}
         self._frame_ids = {name: frame_id_for(e.message.frame_id, node_id) for name, e in self._by_name.items()}
+        self._by_node_key = {fid | (_EXTENDED_KEY if self._by_name[name].bus == "bench" else 0): self._by_name[name]
+                             for name, fid in self._frame_ids.items()}
+        """This node's messages by frame id (| _EXTENDED_KEY for a 29-bit id): the receive path's lookup."""
+        self._rx_fast = {key: (e.message.name, e.packer.unpack_in_range) for key, e in self._by_node_key.items()
+                         if e.packer is not None and e.packer.unpack_in_range is not None}
+        """(name, range-checked unpacker) of this node's messages by id key: the reader's path."""
+        self._saturated_tx = {name: (e.packer.pack_saturated, self._frame_ids[name], e.bus == "bench")
+                              for name, e in self._by_name.items()
+                              if e.packer is not None and e.packer.pack_saturated is not None}
+        """(saturating packer, frame id, 29-bit) of each unprotected message: the sender's path."""
 
     @property
     def node_id(self) -> int:
@@ -485,8 +601,7 @@ class Codec:
             self._tx_counter[name] = next_counter(counter)
         else:
             data = entry.packer.pack(signals)  # type: ignore[union-attr]
-        return can.Message(arbitration_id=fid, data=data, is_extended_id=entry.bus == "bench", dlc=DLC,
-                           is_remote_frame=False, is_fd=False, is_rx=False)
+        return _new_frame(fid, data, entry.bus == "bench")
 
     def encode_saturated(self, name: str, /, **signals: int | float | str) -> can.Message:
         """:meth:`encode` after clamping numeric values to each signal's [minimum, maximum].
@@ -494,21 +609,33 @@ class Codec:
         For telemetry, where a value beyond the scale (a speed past 1000 rad/s during a fault) should
         be sent as the scale's end rather than stop the sender. NaN still raises :class:`EncodeError`.
         """
+        return self.encode_saturated_from(name, signals)
+
+    def encode_saturated_from(self, name: str, values: Mapping[str, int | float | str]) -> can.Message:
+        """:meth:`encode_saturated` of the signal values in a mapping (a sender's hot path: no keywords)."""
+        fast = self._saturated_tx.get(name)
+        if fast is not None:  # an unprotected message: at once
+            pack_saturated, fid, extended = fast
+            data = pack_saturated(values)
+            if data is not None:
+                return _new_frame(fid, data, extended)
         entry = self._lookup(name)
         bounds = entry.bounds
-        if entry.packer is not None and signals.keys() == entry.user_signals:  # the common case, at once
-            fast: dict[str, int | float] = {}
-            for key, value in signals.items():
+        if entry.packer is not None and values.keys() == entry.user_signals:  # the common case, at once
+            fast: Mapping[str, int | float | str] = values
+            for key, value in values.items():
                 if type(value) not in _PLAIN_NUMBERS or value != value:  # value != value: NaN
                     break
                 low, high = bounds[key]
-                fast[key] = value if low <= value <= high else (
-                    entry.message.get_signal_by_name(key).minimum if value < low
-                    else entry.message.get_signal_by_name(key).maximum)
+                if not low <= value <= high:  # type: ignore[operator]
+                    if fast is values:
+                        fast = dict(values)
+                    signal = entry.message.get_signal_by_name(key)
+                    fast[key] = signal.minimum if value < low else signal.maximum  # type: ignore[index,operator]
             else:
-                return self._pack(entry, name, fast)
+                return self._pack(entry, name, fast)  # type: ignore[arg-type]
         clamped: dict[str, int | float | str] = {}
-        for key, value in signals.items():
+        for key, value in values.items():
             limits = bounds.get(key)
             if limits is not None and _is_number(value):
                 if value < limits[0]:  # type: ignore[operator]
@@ -556,18 +683,47 @@ class Codec:
         :raises FrameError: with ``kind`` ``"unknown"``, ``"length"``, ``"crc"``, ``"counter"`` or
             ``"range"`` (and ``"format"`` for CAN FD and remote frames).
         """
-        found = self._classify(msg)
-        if found is None:
+        parts = self._decode_parts(msg, e2e)
+        if parts is None:
             return None
-        entry, fid = found
+        entry, fid, data, signals, status = parts
+        return Decoded(name=entry.message.name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
+                       timestamp=msg.timestamp, e2e=status, bus=entry.bus)
+
+    def decode_signals(self, msg: can.Message) -> tuple[str, dict[str, int | float]] | None:
+        """``(name, signals)`` of :meth:`decode` with ``e2e=False``, without building a :class:`Decoded`
+        (a reader that only looks, as a host logging the drive's frames: same checks, same errors)."""
+        if not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd) and msg.dlc == DLC:  # the common case
+            fid = msg.arbitration_id
+            fast = self._rx_fast.get(fid | _EXTENDED_KEY if msg.is_extended_id else fid)
+            if fast is not None:
+                data = msg.data
+                if len(data) == DLC:
+                    signals = fast[1](data)
+                    if signals is not None:
+                        return fast[0], signals
+        parts = self._decode_parts(msg, False)  # anything else: every check, in order, with its error
+        return None if parts is None else (parts[0].message.name, parts[3])
+
+    def _decode_parts(self, msg: can.Message, e2e: bool
+                      ) -> tuple[_Entry, int, bytes, dict[str, int | float], E2EStatus | None] | None:
+        """The work of :meth:`decode`: (entry, frame id, payload, signals, E2E status) or None."""
+        fid = msg.arbitration_id
+        entry = None if msg.is_error_frame else self._by_node_key.get(fid | _EXTENDED_KEY if msg.is_extended_id
+                                                                      else fid)
+        if entry is None:  # not one of this node's messages: the full acceptance and lookup say why
+            found = self._classify(msg)
+            if found is None:
+                return None
+            entry, fid = found
         name = entry.message.name
         if msg.is_remote_frame or msg.is_fd:
             kind = "remote" if msg.is_remote_frame else "CAN FD"
             raise FrameError("format", fid, f"{kind} frames are not used", name=name, node_id=self._node_id)
-        if msg.dlc != DLC or len(msg.data) != DLC:
-            raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(msg.data)} data bytes)",
-                             name=name, node_id=self._node_id)
         data = bytes(msg.data)
+        if msg.dlc != DLC or len(data) != DLC:
+            raise FrameError("length", fid, f"expected DLC {DLC}, got {msg.dlc} ({len(data)} data bytes)",
+                             name=name, node_id=self._node_id)
         status: E2EStatus | None = None
         if e2e and entry.protected:
             status = self._checker(name).check(data)
@@ -578,6 +734,11 @@ class Codec:
                 raise FrameError("counter", fid, f"E2E counter {data[1] & 0x0F} gives {status.name}",
                                  name=name, node_id=self._node_id, e2e=status,
                                  signals=self._raw_decode(entry, data))
+        packer = entry.packer
+        if packer is not None and packer.unpack_in_range is not None:
+            signals = packer.unpack_in_range(data)
+            if signals is not None:  # every value within its range: the common case, checked at once
+                return entry, fid, data, signals, status
         signals = self._raw_decode(entry, data)
         for key, lowest, highest in entry.accept:
             value = signals[key]
@@ -585,8 +746,7 @@ class Codec:
                 _, low, high, _ = next(lim for lim in entry.limits if lim[0] == key)
                 raise FrameError("range", fid, f"signal {key} = {value} is outside [{low}, {high}]",
                                  name=name, node_id=self._node_id, signals=signals, e2e=status)
-        return Decoded(name=name, node_id=self._node_id, frame_id=fid, signals=signals, data=data,
-                       timestamp=msg.timestamp, e2e=status, bus=entry.bus)
+        return entry, fid, data, signals, status
 
     def decode_or_error(self, msg: can.Message, *, e2e: bool = True) -> Decoded | FrameError | None:
         """:meth:`decode`, returning the :class:`FrameError` instead of raising it."""

@@ -130,6 +130,10 @@ class DriveNode:
         self._handlers: dict[str, Callable[[dict], bool | None]] = {
             name: getattr(self, f"_on_{name}") for name in self.codec.message_names
             if hasattr(self, f"_on_{name}")}
+        # views into the drive's one record (allocated once with the drive): a field of the firmware state
+        # read as column[0] costs half of fw_state[0][field]
+        self._fw_columns = {f: drive.fw_state[f] for f in ("omega", "omega_ref", "i_q", "i_q_ref", "i_d", "v_d", "v_q")}
+        self._v_dc = drive.plant_params["v_dc"]
         self._cyclic = dict(self._cyclic_schedule())
         self._add_period_params()
         self.core.subscribe(self._on_event)
@@ -359,7 +363,7 @@ class DriveNode:
     def _publish(self, slice_number: int) -> None:
         for name, period in self._cyclic.items():
             if period and slice_number % period == 0:
-                self._send_cyclic(name)
+                self._send_values(name, self.telemetry(name))  # _send_cyclic, inline: every slice
 
     def trip(self, code: int) -> None:
         """Open the bridge at once and latch fault ``code`` (lockstep host stalled)."""
@@ -388,16 +392,21 @@ class DriveNode:
         self.send_heartbeat()
 
     # --- sending --------------------------------------------------------------------------------
-    def _transmit(self, frame: can.Message) -> None:
-        try:
+    def _send(self, name: str, **signals: float | int) -> None:
+        self._send_values(name, signals)
+
+    def _send_values(self, name: str, values: dict[str, float | int]) -> None:
+        # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
+        isfinite = math.isfinite
+        for v in values.values():
+            if not isfinite(v):
+                values = {k: (v if isfinite(v) else 0) for k, v in values.items()}
+                break
+        frame = self.codec.encode_saturated_from(name, values)
+        try:  # _transmit, inline: every frame of the drive passes here
             self.bus.send(frame)
         except can.CanError:
-            self.tx_errors += 1  # a full queue or bus-off must not stop the MCU
-
-    def _send(self, name: str, **signals: float | int) -> None:
-        # an MCU sends no NaN: a non-finite value goes out as 0 (the fault code says why)
-        clean = {k: (v if math.isfinite(v) else 0) for k, v in signals.items()}
-        self._transmit(self.codec.encode_saturated(name, **clean))
+            self.tx_errors += 1
 
     def send_heartbeat(self) -> None:
         self._send_heartbeat(self.core.state)
@@ -427,24 +436,22 @@ class DriveNode:
         if name == "Heartbeat":
             return self._heartbeat(self.core.state)
         d = self.drive
-        fw = d.fw_state[0]
+        fw = self._fw_columns
         if name == "TelemetrySpeed":
-            return {"Speed": float(fw["omega"]), "SpeedRef": float(fw["omega_ref"])}
+            return {"Speed": float(fw["omega"][0]), "SpeedRef": float(fw["omega_ref"][0])}
         if name == "TelemetryCurrent":
-            return {"Iq": float(fw["i_q"]), "IqRef": float(fw["i_q_ref"]), "Id": float(fw["i_d"]),
-                    "Torque": float(fw["i_q"]) * (d.motor_est or d.motor).K_t}
+            i_q = float(fw["i_q"][0])
+            return {"Iq": i_q, "IqRef": float(fw["i_q_ref"][0]), "Id": float(fw["i_d"][0]),
+                    "Torque": i_q * (d.motor_est or d.motor).K_t}
+        if name == "BenchStatus":  # before the 10 ms and 100 ms ones: it goes out every slice
+            load, speed = self.core.bench.status()
+            return {"LoadTorque": load, "TrueSpeed": speed}
         if name == "TelemetryVoltage":
-            return {"Vd": float(fw["v_d"]), "Vq": float(fw["v_q"]), "Vdc": float(d.plant_params[0]["v_dc"])}
+            return {"Vd": float(fw["v_d"][0]), "Vq": float(fw["v_q"][0]), "Vdc": float(self._v_dc[0])}
         if name == "TelemetryTime":
             return {"DriveTimeUs": self.drive_time_us, "TickCounter": d.ticks & 0xFFFF}
         if name == "McuStatus":
             load_pct, p99 = self.core.mcu_load()
             return {"TickLoadPct": load_pct, "Overruns": min(self.core.overruns, 0xFFFF),
                     "LateSlices": min(self.core.late_slices, 0xFFFF), "TickUsP99": p99}
-        if name == "BenchStatus":
-            load, speed = self.core.bench.status()
-            return {"LoadTorque": load, "TrueSpeed": speed}
         raise ConfigError(f'no telemetry source for cyclic message "{name}"')
-
-    def _send_cyclic(self, name: str) -> None:
-        self._send(name, **self.telemetry(name))
