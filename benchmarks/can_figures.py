@@ -541,11 +541,11 @@ def make_supervisor_class() -> type:
                 return name
             self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
             if name == "TelemetrySpeed" and self.watch_ref is not None:
-                if abs(float(decoded.signals["SpeedRef"]) - self.watch_ref) < 0.0015:
+                if abs(float(decoded[1]["SpeedRef"]) - self.watch_ref) < 0.0015:
                     self.seen_at = arrived
                     self.watch_ref = None
             elif name == "McuStatus":
-                s = decoded.signals  # a frame with a name was decoded by _take's caller
+                s = decoded[1]  # (name, signals): a frame with a name was decoded by _take's caller
                 m = self.mcu
                 m["n"] += 1
                 m["load_sum"] += float(s["TickLoadPct"])
