@@ -202,7 +202,7 @@ def drive_child_main(argv: list[str]) -> int:
             timing.target = max(timing.target, int(marks_file.read_text()))
 
     signal.signal(signal.SIGUSR1, on_usr1)
-    import firmware_sim.can_node.node_cli as node_cli
+    import firmware_sim.testing.axes as axes
     from firmware_sim.cli import main
 
     created: list[object] = []
@@ -213,7 +213,7 @@ def drive_child_main(argv: list[str]) -> int:
             super().__init__(*a, **k)
             created.append(self)
 
-    node_cli.DriveNode = Node  # node_main looks the class up in its module at call time
+    axes.DriveNode = Node  # make_face (what node_main builds each axis with) looks it up at call time
     rc = main(argv)
     if created:
         while len(timing.snapshots) <= timing.target:  # missing marks, then the final snapshot
