@@ -10,6 +10,7 @@ from pathlib import Path
 
 import can
 import pytest
+from lockstep_support import play_logged
 
 from firmware_sim.can_node.lockstep_link import LockstepLink
 from firmware_sim.can_node.node import DriveNode, NodeCfg
@@ -18,23 +19,14 @@ from firmware_sim.drive import Drive
 from host.embedded import EmbeddedDrive
 from host.scenario import load_scenario
 from host.simulate import drive_cfg_for
-from host.supervisor import Supervisor, SupervisorCfg
+from host.supervisor import SupervisorCfg
 
 REPO = Path(__file__).resolve().parents[1]
-EPOCH = 1_700_000_000.0
 MCU_STATUS = "034"  # node 1's McuStatus: tick execution times of this machine, compared by id only
 
 
 def _play(bus: can.BusABC, log: Path, scenario: str, controller: str, cfg: SupervisorCfg | None = None) -> None:
-    sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml")
-    sup = Supervisor(bus, log, cfg or SupervisorCfg())
-    sup.epoch = EPOCH
-    try:
-        sup.bring_up(controller)
-        sup.play(sc)
-        sup.bring_down()
-    finally:
-        sup.close()
+    play_logged(bus, log, load_scenario(REPO / "scenarios" / f"{scenario}.toml"), controller, cfg)
 
 
 def _threaded_virtual_run(log: Path, scenario: str, controller: str) -> None:

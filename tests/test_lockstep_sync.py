@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from lockstep_support import play_logged
 
 from firmware_sim.can_node.database import Codec
 from firmware_sim.can_node.lockstep_link import LockstepLink
@@ -18,7 +19,6 @@ from host.simulate import drive_cfg_for
 from host.supervisor import Supervisor, SupervisorCfg
 
 REPO = Path(__file__).resolve().parents[1]
-EPOCH = 1_700_000_000.0
 CODEC = Codec(1)
 SYNC_IDS = {f"{CODEC.frame_id(name):08X}" for name in ("BenchSync", "BenchSyncDone")}
 MCU_STATUS = f"{CODEC.frame_id('McuStatus'):03X}"  # tick execution times of this machine: compared by id only
@@ -29,14 +29,7 @@ def _run(tmp: Path, scenario: str, controller: str, sync_slices: int) -> tuple[l
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml")
     log = tmp / f"{scenario}-{sync_slices}.log"
     with EmbeddedDrive(drive_cfg_for(sc), controller=controller) as emb:
-        sup = Supervisor(emb.host_bus, log, SupervisorCfg(max_sync_slices=sync_slices))
-        sup.epoch = EPOCH
-        try:
-            sup.bring_up(controller)
-            sup.play(sc)
-            sup.bring_down()
-        finally:
-            sup.close()
+        sup = play_logged(emb.host_bus, log, sc, controller, SupervisorCfg(max_sync_slices=sync_slices))
     frames, syncs = [], 0
     for line in log.read_text().splitlines():
         stamp, _, frame, *rest = line.split()
