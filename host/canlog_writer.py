@@ -32,6 +32,8 @@ class FrameLog:
         self._candump = type(writer) is can.CanutilsLogWriter
         self._channel_text = _candump_channel(channel)
         self._heads: dict[tuple[int, bool], str] = {}
+        self.written = 0
+        """Frames written so far (what a run's meta file reports)."""
 
     def write(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
         """Log ``msg`` (its id, flags, DLC and data) as received (``is_rx``) or sent at ``timestamp``."""
@@ -47,12 +49,22 @@ class FrameLog:
                 fid = msg.arbitration_id
                 ident = f"{fid:08X}" if msg.is_extended_id else f"{fid:03X}"
                 head = self._heads[key] = f") {self._channel_text} {ident}#"
-            w.file.write(f"({timestamp:f}{head}{msg.data.hex().upper()}{_DIRECTION[is_rx]}")
+            line = f"({timestamp:f}{head}{msg.data.hex().upper()}{_DIRECTION[is_rx]}"
+            # counted first, then written with nothing in between that lets a signal handler run: a
+            # SIGINT/SIGTERM arriving during the write raises right after it returns (CPython runs handlers
+            # after a call completes), so an interrupted run's count and its file always agree
+            self.written += 1
+            try:
+                w.file.write(line)
+            except OSError:
+                self.written -= 1
+                raise
             return
         self.writer.on_message_received(
             can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                         is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
                         data=msg.data, is_rx=is_rx, channel=self.channel))
+        self.written += 1
 
     def stop(self) -> None:
         self.writer.stop()

@@ -201,7 +201,6 @@ class Supervisor:
         self.state: State | None = None
         self.fault_code = 0
         self.heartbeat: dict[str, float | int] = {}
-        self.frames_logged = 0
         self.first_stamp: float | None = None
         self.rx_undecodable = 0
         self.frames_received = 0
@@ -221,6 +220,11 @@ class Supervisor:
         """Most slices per SYNC on this bus (see :attr:`SupervisorCfg.max_sync_slices`)."""
         self._state_stamp: float | None = None
 
+    @property
+    def frames_logged(self) -> int:
+        """Frames written to the log so far (sent and received); exact also when a signal ended the run."""
+        return self._frames.written
+
     # --- logging and sending --------------------------------------------------------------------
     def _stamp(self) -> float:
         return self.epoch + self.drive_time_s if self.cfg.pacing == "lockstep" else time.time()
@@ -235,7 +239,6 @@ class Supervisor:
             raise LogWriteError(f"{self.log_path}: cannot write the log: {exc}") from None
         if self.first_stamp is None:
             self.first_stamp = timestamp
-        self.frames_logged += 1
 
     def send(self, name: str, **signals: float | int | str) -> None:
         """Encode (with E2E where the DBC has it), send and log one message."""

@@ -149,3 +149,37 @@ def test_frames_built_directly_equal_those_of_message_init():
         assert {s: getattr(a, s) for s in can.Message.__slots__ if s != "__weakref__"} == {
             s: getattr(b, s) for s in can.Message.__slots__ if s != "__weakref__"}
         assert type(a.data) is bytearray and a.timestamp == 0.0
+
+
+class _InterruptedFile(io.StringIO):
+    """A log file whose n-th write lands and then a signal's exception is raised (as CPython raises a
+    SIGTERM that arrived during the write right after the call returns), or fails with OSError before
+    writing anything."""
+
+    def __init__(self, at: int, error: type[BaseException]) -> None:
+        super().__init__()
+        self.calls, self.at, self.error = 0, at, error
+
+    def write(self, text: str) -> int:
+        self.calls += 1
+        if self.calls == self.at and self.error is OSError:
+            raise OSError(28, "No space left on device")
+        n = super().write(text)
+        if self.calls == self.at:
+            raise self.error()
+        return n
+
+
+@pytest.mark.parametrize("error", [KeyboardInterrupt, OSError])
+def test_frame_count_matches_the_file_when_a_write_is_interrupted(tmp_path, error):
+    writer = can.CanutilsLogWriter(tmp_path / "x.log", channel="vcan0")
+    writer.file.close()
+    writer.file = _InterruptedFile(at=3, error=error)
+    log = FrameLog(writer, "vcan0")
+    msg = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
+    for k in range(5):
+        try:
+            log.write(msg, 1.0 + k, is_rx=True)
+        except (KeyboardInterrupt, OSError):
+            pass
+    assert log.written == len(writer.file.getvalue().splitlines()) == (5 if error is KeyboardInterrupt else 4)
