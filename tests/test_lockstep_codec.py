@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import random
@@ -178,8 +179,6 @@ def test_frame_count_matches_the_file_when_a_write_is_interrupted(tmp_path, erro
     log = FrameLog(writer, "vcan0")
     msg = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
     for k in range(5):
-        try:
+        with contextlib.suppress(KeyboardInterrupt, OSError):
             log.write(msg, 1.0 + k, is_rx=True)
-        except (KeyboardInterrupt, OSError):
-            pass
     assert log.written == len(writer.file.getvalue().splitlines()) == (5 if error is KeyboardInterrupt else 4)
