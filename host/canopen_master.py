@@ -41,6 +41,7 @@ from firmware_sim.canopen_face.objects import eds_path
 from firmware_sim.config import CONTROLLER_NAMES, GAIN_SOURCES, DriveCfg
 from firmware_sim.core import CoreCfg, State
 from firmware_sim.drive import Drive
+from host.canlog_writer import FrameLog
 from host.errors import HostError
 from host.scenario import Scenario
 from host.supervisor import open_frame_log, plan_profile
@@ -110,11 +111,11 @@ class CanopenMaster:
         self.bus = bus
         self.log_path = Path(log_path)
         self._writer = open_frame_log(self.log_path, log_channel)
+        self._frames = FrameLog(self._writer, log_channel)
         self._channel = log_channel
         self._lock = threading.Lock()
         self.epoch = float(int(time.time()))
         self.drive_time_s = 0.0
-        self.frames_logged = 0
         self.first_stamp: float | None = None
         self.statusword: int | None = None
         self.emergencies: list[tuple[int, int]] = []
@@ -136,13 +137,14 @@ class CanopenMaster:
     def _log(self, msg: can.Message, is_rx: bool) -> None:
         with self._lock:
             stamp = self._stamp()
-            entry = can.Message(timestamp=stamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                                is_remote_frame=msg.is_remote_frame, dlc=msg.dlc, data=msg.data, is_rx=is_rx,
-                                channel=self._channel)
-            self._writer.on_message_received(entry)
+            self._frames.write(msg, stamp, is_rx)
             if self.first_stamp is None:
                 self.first_stamp = stamp
-            self.frames_logged += 1
+
+    @property
+    def frames_logged(self) -> int:
+        """Frames written to the log so far (sent and received)."""
+        return self._frames.written
 
     def is_own(self, msg: can.Message) -> bool:
         """A frame only the master sends (NMT, SYNC, SDO request, its RPDOs, bench inputs)."""
@@ -190,10 +192,7 @@ class CanopenMaster:
 
     def _log_at(self, msg: can.Message, stamp: float) -> None:
         with self._lock:
-            entry = can.Message(timestamp=stamp, arbitration_id=msg.arbitration_id, is_extended_id=False,
-                                dlc=msg.dlc, data=msg.data, is_rx=False, channel=self._channel)
-            self._writer.on_message_received(entry)
-            self.frames_logged += 1
+            self._frames.write(msg, stamp, is_rx=False)
 
     def _on_last_tpdo(self, pdo) -> None:
         self._cycle_done.set()
