@@ -12,6 +12,8 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import can
 
@@ -27,34 +29,45 @@ GAP_S = 0.2
 SLICES_PER_SYNC = 40
 
 
-def _frames_after_first_sync(syncs: int, gap_s: float = GAP_S) -> list[tuple[str, bytes]]:
-    """(name, data) of every drive frame from the first SYNC on; McuStatus data blanked (wall-time figures)."""
+@contextmanager
+def _served_drive() -> Iterator[tuple[DriveNode, can.BusABC, Codec]]:
+    """(node, host bus, codec): a drive served with PACING in a thread on a private virtual channel,
+    stopped and closed on exit."""
     channel = f"det-{uuid.uuid4().hex}"
     node_bus = can.Bus(interface="virtual", channel=channel)
     host = can.Bus(interface="virtual", channel=channel)
     node = DriveNode(node_bus, Drive())
     stop = threading.Event()
     thread = threading.Thread(target=serve, args=(node, PACING, stop), daemon=True)
-    codec = Codec(1)
-    got: list[tuple[str, bytes]] = []
-
-    def sync(seq: int) -> None:
-        host.send(codec.encode("BenchSync", Ticks=SLICES_PER_SYNC * node.core.slice_ticks, Sequence=seq))
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            msg = host.recv(timeout=0.5)
-            if msg is None:
-                continue
-            d = codec.decode(msg, e2e=False)
-            if d is None:
-                continue
-            got.append((d.name, bytes(8) if d.name == "McuStatus" else d.data))
-            if d.name == "BenchSyncDone" and d.signals["Sequence"] == seq:
-                return
-        raise AssertionError(f"SYNC {seq} not answered")
-
     thread.start()
     try:
+        yield node, host, Codec(1)
+    finally:
+        stop.set()
+        thread.join(5)
+        host.shutdown()
+        node_bus.shutdown()
+
+
+def _frames_after_first_sync(syncs: int, gap_s: float = GAP_S) -> list[tuple[str, bytes]]:
+    """(name, data) of every drive frame from the first SYNC on; McuStatus data blanked (wall-time figures)."""
+    got: list[tuple[str, bytes]] = []
+    with _served_drive() as (node, host, codec):
+        def sync(seq: int) -> None:
+            host.send(codec.encode("BenchSync", Ticks=SLICES_PER_SYNC * node.core.slice_ticks, Sequence=seq))
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline:
+                msg = host.recv(timeout=0.5)
+                if msg is None:
+                    continue
+                d = codec.decode(msg, e2e=False)
+                if d is None:
+                    continue
+                got.append((d.name, bytes(8) if d.name == "McuStatus" else d.data))
+                if d.name == "BenchSyncDone" and d.signals["Sequence"] == seq:
+                    return
+            raise AssertionError(f"SYNC {seq} not answered")
+
         time.sleep(0.12)  # the drive announces itself before the first SYNC (wall time, by design)
         while host.recv(timeout=0.0) is not None:
             pass
@@ -67,11 +80,6 @@ def _frames_after_first_sync(syncs: int, gap_s: float = GAP_S) -> list[tuple[str
             if seq < syncs:
                 time.sleep(gap_s)
         assert node.state == State.OPERATION_ENABLED
-    finally:
-        stop.set()
-        thread.join(5)
-        host.shutdown()
-        node_bus.shutdown()
     return got
 
 
@@ -86,30 +94,16 @@ def test_two_lockstep_runs_on_a_slow_host_give_the_same_frames():
 
 
 def test_idle_heartbeats_before_the_first_sync_and_after_the_host_has_gone():
-    channel = f"det-{uuid.uuid4().hex}"
-    node_bus = can.Bus(interface="virtual", channel=channel)
-    host = can.Bus(interface="virtual", channel=channel)
-    node = DriveNode(node_bus, Drive())
-    stop = threading.Event()
-    thread = threading.Thread(target=serve, args=(node, PACING, stop), daemon=True)
-    codec = Codec(1)
+    with _served_drive() as (node, host, codec):
+        def heartbeats(for_s: float) -> int:
+            n, end = 0, time.monotonic() + for_s
+            while (left := end - time.monotonic()) > 0:
+                msg = host.recv(timeout=left)
+                if msg is not None and (d := codec.decode(msg, e2e=False)) is not None and d.name == "Heartbeat":
+                    n += 1
+            return n
 
-    def heartbeats(for_s: float) -> int:
-        n, end = 0, time.monotonic() + for_s
-        while (left := end - time.monotonic()) > 0:
-            msg = host.recv(timeout=left)
-            if msg is not None and (d := codec.decode(msg, e2e=False)) is not None and d.name == "Heartbeat":
-                n += 1
-        return n
-
-    thread.start()
-    try:
         assert heartbeats(0.3) >= 2  # announced before any SYNC
         host.send(codec.encode("BenchSync", Ticks=node.core.slice_ticks, Sequence=1))
         assert heartbeats(0.4) == 0  # stepped (below the 0.6 s stall timeout): silent
         assert heartbeats(0.8) >= 2  # the host has gone for > 0.6 s: announced again
-    finally:
-        stop.set()
-        thread.join(5)
-        host.shutdown()
-        node_bus.shutdown()
