@@ -10,7 +10,9 @@ must be present.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,18 +37,21 @@ _NEEDS: dict[str, tuple[str, ...]] = {
 }
 """Signals (besides ``t``) each metric reads."""
 
+_KERNEL_SIGNALS = ("t", "omega_ref", "omega", "i_q", "T_e")
+"""The signals host.analysis.metric_kernels.plan_metrics takes, in its argument order."""
+
 
 def _series(ts: Mapping[str, object], names: set[str]) -> dict[str, np.ndarray]:
     if "t" not in ts:
         raise TimeSeriesError("time series has no 't' (time axis)")
-    t = np.asarray(ts["t"], dtype=float).ravel()
+    t = np.ascontiguousarray(ts["t"], dtype=float).ravel()
     if t.size >= 2 and not np.all(np.diff(t) > 0):
         raise TimeSeriesError("time series 't' is not strictly increasing")
     out = {"t": t}
     for name in sorted(names):
         if name not in ts:
             raise TimeSeriesError(f"time series has no {name!r}, which the scenario's metrics need")
-        x = np.asarray(ts[name], dtype=float).ravel()
+        x = np.ascontiguousarray(ts[name], dtype=float).ravel()
         if x.shape != t.shape:
             raise TimeSeriesError(f"time series {name!r} has {x.size} samples, 't' has {t.size}")
         out[name] = x
@@ -61,55 +66,112 @@ def _clean(value: float | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _window_metrics(sc: Scenario, w: MetricWindow, s: dict[str, np.ndarray]) -> dict[str, float | None]:
+_SPECTRAL_KEYS = ("phase_lag_deg", "iq_thd_pct")
+"""Metrics computed here with numpy (least-squares / FFT); the others by the compiled window plan."""
+
+
+@dataclass(frozen=True)
+class WindowPlan:
+    """What :func:`evaluate` computes for a scenario's windows, prepared once.
+
+    ``rows`` is the compiled kernels' plan (host.analysis.metric_kernels, PLAN_* layout: one read-only row per
+    window with its sample range, event, step levels, bands and requested metrics); ``compiled`` the
+    (index in METRIC_KEYS, key) of each metric some window asks for that the kernels compute;
+    ``spectral`` the windows that ask for a phase lag or THD (numpy, here).
+    """
+
+    rows: np.ndarray
+    compiled: tuple[tuple[int, str], ...]
+    spectral: tuple[MetricWindow, ...]
+
+
+@dataclass(frozen=True)
+class _Profiles:
+    """What host.scenario's speed_reference and base_load_torque read of a scenario."""
+
+    speed: tuple
+    load_steps: tuple
+
+
+@lru_cache(maxsize=256)
+def _plan(speed: tuple, load_steps: tuple, windows: tuple[MetricWindow, ...]) -> WindowPlan:
+    sc = _Profiles(speed, load_steps)
+    k = _k()
+    rows = np.zeros((len(windows), k.PLAN_WIDTH))
+    for r, w in zip(rows, windows, strict=True):
+        r[k.PLAN_T_LO] = w.t_start_s - _WINDOW_TOL
+        r[k.PLAN_T_HI] = w.t_end_s + _WINDOW_TOL
+        for key in w.metrics:
+            r[k.PLAN_FLAGS + m.METRIC_KEYS.index(key)] = 1.0
+        ev = w.event_t_s
+        if ev is None or w.event not in ("speed_step", "load_step"):
+            continue
+        r[k.PLAN_T_AFTER] = ev - 1e-12
+        r[k.PLAN_T_EVENT] = ev
+        if w.event == "speed_step":
+            # step levels from the scenario: the reference just before the event and the event's target
+            # (not the reference at the window end, which a later step may already have changed)
+            ref, _ = _scenario.speed_reference(sc, np.array([ev - 1e-9, w.t_end_s]))
+            target = next((e.target_rad_s for e in speed if abs(e.t_s - ev) < 1e-9), float(ref[1]))
+            r[k.PLAN_EVENT] = k.EVENT_SPEED_STEP
+            r[k.PLAN_Y_INITIAL] = float(ref[0])
+            r[k.PLAN_Y_FINAL] = float(target)
+            r[k.PLAN_SETTLING_BAND] = w.settling_band_pct
+        else:
+            before, after = _scenario.base_load_torque(sc, np.array([ev - 1e-9, ev]))
+            r[k.PLAN_EVENT] = k.EVENT_LOAD_STEP
+            r[k.PLAN_OMEGA_REF] = float(_scenario.speed_reference(sc, np.array([ev]))[0][0])
+            r[k.PLAN_DIRECTION] = -1.0 if after < before else 1.0
+            r[k.PLAN_RECOVERY_BAND] = w.recovery_band_pct
+    rows.setflags(write=False)
+    asked = {key for w in windows for key in w.metrics}
+    compiled = tuple((i, key) for i, key in enumerate(m.METRIC_KEYS) if key in asked and key not in _SPECTRAL_KEYS)
+    spectral = tuple(w for w in windows if any(key in w.metrics for key in _SPECTRAL_KEYS))
+    return WindowPlan(rows, compiled, spectral)
+
+
+def window_plan(sc: Scenario) -> WindowPlan:
+    """The :class:`WindowPlan` of sc's windows; cached per speed profile, load steps and windows (so the
+    plants of a sweep share one)."""
+    return _plan(sc.speed, sc.load_steps, sc.windows)
+
+
+def _k():
+    from host.analysis import metric_kernels
+
+    return metric_kernels
+
+
+def _spectral(sc: Scenario, w: MetricWindow, s: Mapping[str, np.ndarray]) -> dict[str, float | None]:
+    """Phase lag and THD of a sine-load window (None where the window has < 2 samples or no such load)."""
+    asked = [key for key in _SPECTRAL_KEYS if key in w.metrics]
     t_all = s["t"]
-    # t is strictly increasing (_series), so the samples with t_start - tol <= t <= t_end + tol are one
-    # contiguous range: slice views instead of masked copies (the same samples)
     sel = slice(int(np.searchsorted(t_all, w.t_start_s - _WINDOW_TOL, side="left")),
                 int(np.searchsorted(t_all, w.t_end_s + _WINDOW_TOL, side="right")))
     t = t_all[sel]
-    if t.size < 2:
-        return dict.fromkeys(w.metrics)
-    cut: dict[str, np.ndarray] = {}
+    if t.size < 2 or w.event != "sine_load" or sc.sine_load is None:
+        return dict.fromkeys(asked)
+    f = sc.sine_load.freq_hz
+    out: dict[str, float | None] = {}
+    if "phase_lag_deg" in asked:
+        load = _scenario.load_torque(sc, t) if "T_L" not in s else s["T_L"][sel]
+        out["phase_lag_deg"] = _clean(m.phase_lag_deg(t, load, s["T_e"][sel], f))
+    if "iq_thd_pct" in asked:
+        out["iq_thd_pct"] = _clean(m.iq_thd_pct(t, s["i_q"][sel], f))
+    return out
 
-    def sig(name: str) -> np.ndarray:
-        if name not in cut:
-            cut[name] = _scenario.load_torque(sc, t) if name == "T_L" and "T_L" not in s else s[name][sel]
-        return cut[name]
 
-    ev = w.event_t_s
-    calc: dict[str, Callable[[], float | None]] = {
-        "iq_peak_a": lambda: m.iq_peak_a(sig("i_q")),
-        "iq_ripple_pp_a": lambda: m.iq_ripple_pp_a(sig("i_q")),
-        "speed_ripple_pp_rad_s": lambda: m.speed_ripple_pp_rad_s(sig("omega_ref"), sig("omega")),
-        "tracking_std_rad_s": lambda: m.tracking_std_rad_s(sig("omega_ref"), sig("omega")),
-        "iae": lambda: m.iae(t, sig("omega_ref"), sig("omega")),
-        "torque_ripple_pct": lambda: m.torque_ripple_pct(sig("T_e")),
-    }
-    if w.event == "speed_step" and ev is not None:
-        # step levels from the scenario: the reference just before the event and the event's target
-        # (not the reference at the window end, which a later step may already have changed)
-        ref, _ = _scenario.speed_reference(sc, np.array([ev - 1e-9, w.t_end_s]))
-        target = next((e.target_rad_s for e in sc.speed if abs(e.t_s - ev) < 1e-9), float(ref[1]))
-        step = {"y_initial": float(ref[0]), "y_final": float(target), "t_event": ev}
-        calc["overshoot_pct"] = lambda: m.overshoot_pct(t, sig("omega"), **step)
-        calc["rise_time_s"] = lambda: m.rise_time_s(t, sig("omega"), **step)
-        calc["settling_time_s"] = lambda: m.settling_time_s(
-            t, sig("omega"), band_pct=w.settling_band_pct, **step)
-    if w.event == "load_step" and ev is not None:
-        ref_ev = float(_scenario.speed_reference(sc, np.array([ev]))[0][0])
-        before, after = _scenario.base_load_torque(sc, np.array([ev - 1e-9, ev]))
-        direction = -1.0 if after < before else 1.0
-        kw = {"omega_ref": ref_ev, "t_event": ev}
-        calc["speed_drop_rad_s"] = lambda: m.speed_drop_rad_s(t, sig("omega"), direction=direction, **kw)
-        calc["speed_drop_pct"] = lambda: m.speed_drop_pct(t, sig("omega"), direction=direction, **kw)
-        calc["recovery_time_s"] = lambda: m.recovery_time_s(
-            t, sig("omega"), band_pct=w.recovery_band_pct, **kw)
-    if w.event == "sine_load" and sc.sine_load is not None:
-        f = sc.sine_load.freq_hz
-        calc["phase_lag_deg"] = lambda: m.phase_lag_deg(t, sig("T_L"), sig("T_e"), f)
-        calc["iq_thd_pct"] = lambda: m.iq_thd_pct(t, sig("i_q"), f)
-    return {key: _clean(calc[key]()) if key in calc else None for key in w.metrics}
+def metrics_from(sc: Scenario, plan: WindowPlan, values: np.ndarray,
+                 series: Mapping[str, np.ndarray]) -> dict[str, float | None]:
+    """The result of :func:`evaluate` from the kernels' ``values`` for sc's plan (14, NaN = undefined) and the
+    series (read only for the spectral metrics)."""
+    result: dict[str, float | None] = dict.fromkeys(m.METRIC_KEYS)
+    computed = values.tolist()
+    for i, key in plan.compiled:
+        result[key] = _clean(computed[i])
+    for w in plan.spectral:
+        result.update(_spectral(sc, w, series))
+    return result
 
 
 def signals_needed(sc: Scenario, with_load: bool = True) -> tuple[str, ...]:
@@ -142,7 +204,37 @@ def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
     """
     needed = set(signals_needed(sc, with_load="T_L" in ts))
     series = _series(ts, needed)
-    result: dict[str, float | None] = dict.fromkeys(m.METRIC_KEYS)
-    for w in sc.windows:
-        result.update(_window_metrics(sc, w, series))
-    return result
+    plan = window_plan(sc)
+    values = np.full(len(m.METRIC_KEYS), np.nan)
+    t = series["t"]
+    _k().plan_metrics(t, *(series.get(name, t) for name in _KERNEL_SIGNALS[1:]), plan.rows, values)
+    return metrics_from(sc, plan, values, series)
+
+
+def evaluate_batch(scenarios: Sequence[Scenario], values: np.ndarray, columns: Sequence[str],
+                   live: np.ndarray) -> list[dict[str, float | None] | None]:
+    """:func:`evaluate` of many runs at once, from a batch's kept samples (host.sweep.batch), in one
+    compiled call, in parallel over runs.
+
+    ``values`` is (runs, len(columns), samples) float64, ``columns`` names its rows (``t`` and at least
+    the :func:`signals_needed` of each scenario), ``live[i]`` says whether run i is to be evaluated (None
+    in its place otherwise). The scenarios must have the same number of windows. Each result equals
+    ``evaluate(scenarios[i], {c: values[i, k] ...})``: the same kernels on the same samples.
+    """
+    n_runs = len(scenarios)
+    if values.ndim != 3 or values.shape[:2] != (n_runs, len(columns)) or len(live) != n_runs:
+        raise ValueError("values must be (runs, columns, samples) and live one flag per run")
+    results: list[dict[str, float | None] | None] = [None] * n_runs
+    if not n_runs:
+        return results
+    plans = [window_plan(sc) for sc in scenarios]
+    signal_rows = np.array([list(columns).index(c) if c in columns else -1 for c in _KERNEL_SIGNALS], np.int64)
+    out = np.full((n_runs, len(m.METRIC_KEYS)), np.nan)
+    live = np.asarray(live, dtype=np.bool_)
+    _k().batch_metrics(np.ascontiguousarray(values, dtype=np.float64), signal_rows,
+                       np.stack([p.rows for p in plans]), live, out)
+    for i, sc in enumerate(scenarios):
+        if live[i]:
+            series = {c: values[i, k] for k, c in enumerate(columns)} if plans[i].spectral else {}
+            results[i] = metrics_from(sc, plans[i], out[i], series)
+    return results

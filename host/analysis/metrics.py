@@ -40,59 +40,37 @@ Array = np.ndarray
 
 
 def _arr(x: Sequence[float] | Array) -> Array:
-    return np.asarray(x, dtype=float)
+    return np.ascontiguousarray(x, dtype=float)
+
+
+def _kernels():
+    """The compiled loops (host.analysis.metric_kernels), imported on first use: importing this module
+    (e.g. for METRIC_KEYS at start-up) does not load numba."""
+    from host.analysis import metric_kernels
+
+    return metric_kernels
+
+
+def _value(x: float) -> float | None:
+    """A kernel's result as the public functions give it: None for NaN (undefined)."""
+    return None if x != x else float(x)
 
 
 def _after(t: Array, t_event: float | None, *signals: Array) -> tuple[Array, ...]:
-    """Samples at or after t_event (all samples when t_event is None)."""
+    """Samples at or after t_event (all samples when t_event is None), contiguous float64."""
+    t = _arr(t)
+    signals = tuple(_arr(s) for s in signals)
     if t_event is None:
         return (t, *signals)
     keep = t >= t_event - 1e-12
-    return (t[keep], *(s[keep] for s in signals))
+    return (np.ascontiguousarray(t[keep]), *(np.ascontiguousarray(s[keep]) for s in signals))
 
 
-def _step_response(t: Array, y: Array, y_initial: float | None, y_final: float | None,
-                   t_event: float | None) -> tuple[Array, Array, float, float, float] | None:
-    """(t, y) at or after t_event with the step levels (y0, y1, Δ = y1 − y0); None if empty or Δ = 0.
-
-    Levels default to the first and last sample of the selection.
-    """
-    t, y = _after(_arr(t), t_event, _arr(y))
-    if y.size == 0:
-        return None
+def _step_levels(y: Array, y_initial: float | None, y_final: float | None) -> tuple[float, float]:
+    """Step levels (y0, y1); default: the first and last sample of the selection (y non-empty)."""
     y0 = float(y[0]) if y_initial is None else float(y_initial)
     y1 = float(y[-1]) if y_final is None else float(y_final)
-    if y1 == y0:
-        return None
-    return t, y, y0, y1, y1 - y0
-
-
-def _first_reach(t: Array, u: Array, level: float) -> float | None:
-    """First time u reaches level (u rising through it), linearly interpolated; None if never."""
-    idx = np.flatnonzero(u >= level)
-    if idx.size == 0:
-        return None
-    i = int(idx[0])
-    if i == 0:
-        return float(t[0])
-    u0, u1 = u[i - 1], u[i]
-    return float(t[i - 1] + (level - u0) / (u1 - u0) * (t[i] - t[i - 1]))
-
-
-def _stays_within_from(t: Array, dev: Array, tol: float) -> float | None:
-    """Time after which |dev| <= tol up to the last sample (interpolated); None if the last is out.
-
-    Returns t[0] if dev never leaves the band.
-    """
-    outside = np.flatnonzero(np.abs(dev) > tol)
-    if outside.size == 0:
-        return float(t[0])
-    k = int(outside[-1])
-    if k == len(t) - 1:
-        return None
-    d0, d1 = abs(dev[k]), abs(dev[k + 1])
-    frac = (d0 - tol) / (d0 - d1) if d0 != d1 else 1.0
-    return float(t[k] + frac * (t[k + 1] - t[k]))
+    return y0, y1
 
 
 def overshoot_pct(t: Array, y: Array, *, y_initial: float | None = None, y_final: float | None = None,
@@ -103,12 +81,10 @@ def overshoot_pct(t: Array, y: Array, *, y_initial: float | None = None, y_final
     Δ = y_final − y_initial (default: first and last sample). Works for negative steps (a reversal
     from +250 to −250 rad/s has |Δ| = 500 rad/s). 0 if y never passes y_final; None if Δ = 0.
     """
-    step = _step_response(t, y, y_initial, y_final, t_event)
-    if step is None:
+    t, y = _after(t, t_event, y)
+    if y.size == 0:
         return None
-    t, y, _, y1, delta = step
-    peak = float(np.max(np.sign(delta) * (y - y1)))
-    return max(0.0, peak) / abs(delta) * 100.0
+    return _value(_kernels().overshoot(t, y, 0, y.size, *_step_levels(y, y_initial, y_final)))
 
 
 def rise_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_final: float | None = None,
@@ -118,15 +94,11 @@ def rise_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_final: 
     Levels are y_initial + low·Δ and y_initial + high·Δ (signed Δ), crossings interpolated, samples
     at or after t_event. A first-order lag has τ·ln 9. None if Δ = 0 or 90 % is never reached.
     """
-    step = _step_response(t, y, y_initial, y_final, t_event)
-    if step is None:
+    t, y = _after(t, t_event, y)
+    if y.size == 0:
         return None
-    t, y, y0, _, delta = step
-    u = (y - y0) / delta  # 0 at the start, 1 at the final value, whatever the sign of Δ
-    t_lo, t_hi = _first_reach(t, u, low), _first_reach(t, u, high)
-    if t_lo is None or t_hi is None:
-        return None
-    return t_hi - t_lo
+    y0, y1 = _step_levels(y, y_initial, y_final)
+    return _value(_kernels().rise_time(t, y, 0, y.size, y0, y1, float(low), float(high)))
 
 
 def settling_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_final: float | None = None,
@@ -137,15 +109,12 @@ def settling_time_s(t: Array, y: Array, *, y_initial: float | None = None, y_fin
     (τ·ln 50 for 2 %). 0 if y is inside the band throughout; None if Δ = 0 or y is outside the band
     at the end of the window (it does not settle within the window).
     """
-    step = _step_response(t, y, y_initial, y_final, t_event)
-    if step is None:
+    t, y = _after(t, t_event, y)
+    if y.size == 0:
         return None
-    t, y, _, y1, delta = step
-    t_in = _stays_within_from(t, y - y1, band_pct / 100.0 * abs(delta))
-    if t_in is None:
-        return None
+    y0, y1 = _step_levels(y, y_initial, y_final)
     start = float(t[0]) if t_event is None else float(t_event)
-    return max(0.0, t_in - start)
+    return _value(_kernels().settling_time(t, y, 0, y.size, y0, y1, float(band_pct), start))
 
 
 def speed_drop_rad_s(t: Array, omega: Array, *, omega_ref: float, t_event: float | None = None,
@@ -156,11 +125,8 @@ def speed_drop_rad_s(t: Array, omega: Array, *, omega_ref: float, t_event: float
     the reference at the event and direction = sign of the load change (+1: a load was added,
     which decelerates the rotor in the positive sense). None if there are no samples.
     """
-    _, omega = _after(_arr(t), t_event, _arr(omega))
-    if omega.size == 0:
-        return None
-    sgn = 1.0 if direction >= 0 else -1.0
-    return max(0.0, float(np.max(sgn * (omega_ref - omega))))
+    _, omega = _after(t, t_event, omega)
+    return _value(_kernels().speed_drop(omega, 0, omega.size, float(omega_ref), float(direction)))
 
 
 def speed_drop_pct(t: Array, omega: Array, *, omega_ref: float, t_event: float | None = None,
@@ -180,25 +146,21 @@ def recovery_time_s(t: Array, omega: Array, *, omega_ref: float, t_event: float,
     "stays" means up to the last sample of the window. 0 if ω never leaves the band; None if it is
     outside the band at the end of the window, or ω_ref = 0.
     """
-    t, omega = _after(_arr(t), t_event, _arr(omega))
-    if omega.size == 0 or omega_ref == 0:
-        return None
-    t_in = _stays_within_from(t, omega - omega_ref, band_pct / 100.0 * abs(omega_ref))
-    if t_in is None:
-        return None
-    return max(0.0, t_in - float(t_event))
+    t, omega = _after(t, t_event, omega)
+    return _value(_kernels().recovery_time(t, omega, 0, omega.size, float(omega_ref), float(band_pct),
+                                           float(t_event)))
 
 
 def iq_peak_a(i_q: Array) -> float | None:
     """Peak q-axis current magnitude (A): max |i_q| over the window."""
     i_q = _arr(i_q)
-    return float(np.max(np.abs(i_q))) if i_q.size else None
+    return _value(_kernels().abs_peak(i_q, 0, i_q.size))
 
 
 def peak_to_peak(x: Array) -> float | None:
     """max(x) − min(x) over the window (units of x)."""
     x = _arr(x)
-    return float(np.max(x) - np.min(x)) if x.size else None
+    return _value(_kernels().peak_to_peak(x, 0, x.size))
 
 
 def iq_ripple_pp_a(i_q: Array) -> float | None:
@@ -214,21 +176,20 @@ def speed_ripple_pp_rad_s(omega_ref: Array, omega: Array) -> float | None:
 
     At a constant reference this is max ω − min ω; the paper's "±x rad/s" equals 2x here.
     """
-    return peak_to_peak(_arr(omega) - _arr(omega_ref))
+    omega_ref, omega = _arr(omega_ref), _arr(omega)
+    return _value(_kernels().deviation_peak_to_peak(omega_ref, omega, 0, omega.size))
 
 
 def tracking_std_rad_s(omega_ref: Array, omega: Array) -> float | None:
     """Standard deviation (rad/s, population, ddof = 0) of the tracking error e = ω* − ω."""
-    e = _arr(omega_ref) - _arr(omega)
-    return float(np.std(e)) if e.size else None
+    omega_ref, omega = _arr(omega_ref), _arr(omega)
+    return _value(_kernels().error_std(omega_ref, omega, 0, omega.size))
 
 
 def iae(t: Array, omega_ref: Array, omega: Array) -> float | None:
     """Integral of absolute tracking error ∫|ω* − ω| dt (rad) over the window, trapezoid rule."""
-    t = _arr(t)
-    if t.size < 2:
-        return None
-    return float(np.trapezoid(np.abs(_arr(omega_ref) - _arr(omega)), t))
+    t, omega_ref, omega = _arr(t), _arr(omega_ref), _arr(omega)
+    return _value(_kernels().abs_error_integral(t, omega_ref, omega, 0, t.size))
 
 
 def whole_periods(t: Array, freq_hz: float) -> Array:
@@ -322,9 +283,4 @@ def torque_ripple_pct(T_e: Array) -> float | None:
     mean|T_e| = 0.
     """
     T_e = _arr(T_e)
-    if T_e.size == 0:
-        return None
-    mean_abs = float(np.mean(np.abs(T_e)))
-    if mean_abs == 0:
-        return None
-    return float(np.max(T_e) - np.min(T_e)) / mean_abs * 100.0
+    return _value(_kernels().ripple_factor(T_e, 0, T_e.size))

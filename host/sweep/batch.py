@@ -6,16 +6,17 @@ batch's record array with :meth:`Drive.copy`), the same inputs (``scenario_input
 speed profile and loads share one table) and the same segments between the scenario's parameter shifts
 (:func:`host.simulate.segments`). The drives' records then run together in
 :func:`firmware_sim.mcu.batch.run_drives` (the single drive's compiled tick over an array of records, in
-parallel over numba's threads), and each run's metrics come from the same
-:func:`host.analysis.evaluate.evaluate`. So a batch of one is ``simulate`` bit for bit.
+parallel over numba's threads), and the group's metrics come from the compiled kernels that
+:func:`host.analysis.evaluate.evaluate` runs, in one call for the whole group
+(:func:`host.analysis.evaluate.evaluate_batch`). So a batch of one is ``simulate`` bit for bit.
 
 Memory: the batch keeps only what ``evaluate`` reads, the signals its metrics need
 (:func:`host.analysis.evaluate.signals_needed`) at the ticks inside the scenario's metric windows, e.g.
 16 runs of Case 2 (t, ω*, ω, i_q): 16 × 4 × 6000 ticks × 8 B = 3.1 MB; it is dropped once the metrics are computed.
 
 A batch is prepared (:class:`Batch`, Python), run (:meth:`Batch.run`, compiled; the GIL is released while
-the ticks run) and evaluated (:meth:`Batch.results`, Python) in three steps, so that a caller can overlap
-one batch's compiled ticks with the Python work of others (host.sweep.engine.run_local).
+the ticks run) and evaluated (:meth:`Batch.results`, compiled, then a dict per run) in three steps, so that a
+caller can overlap one batch's compiled ticks with the Python work of others (host.sweep.engine.run_local).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from firmware_sim.config import DriveCfg
 from firmware_sim.drive import Drive, PlantShift
 from firmware_sim.errors import DriveError
 from firmware_sim.mcu.batch import BatchLog, run_drives
-from host.analysis.evaluate import evaluate, signals_needed
+from host.analysis.evaluate import evaluate_batch, signals_needed
 from host.errors import HostError
 from host.scenario import Scenario
 from host.simulate import build_drive, drive_cfg_for, scenario_inputs, segments, window_mask
@@ -157,17 +158,21 @@ class Batch:
         return self
 
     def results(self) -> list[BatchRun]:
-        """Each item's outcome, in order: metrics by ``evaluate`` of the kept samples."""
+        """Each item's outcome, in order: the metrics of each group's kept samples in one compiled call
+        (:func:`host.analysis.evaluate.evaluate_batch`, the kernels ``evaluate`` runs)."""
         for g in self._groups:
             log = self._logs[id(g)]
+            live = np.array([mem.drive is not None and log.done[i] >= g.n for i, mem in enumerate(g.members)],
+                            dtype=bool)
+            metrics = evaluate_batch([mem.sc for mem in g.members], log.values, log.columns, live)
             for i, mem in enumerate(g.members):
                 if mem.drive is None:
                     continue
-                if log.done[i] < g.n:
+                if not live[i]:
                     self._results[mem.idx] = BatchRun(None, mem.drive.fault, "plant state is not finite",
                                                       diverged=True)
                     continue
-                self._results[mem.idx] = BatchRun(evaluate(mem.sc, log.series(i)), mem.drive.fault)
+                self._results[mem.idx] = BatchRun(metrics[i], mem.drive.fault)
         self._records.clear()
         self._logs.clear()
         return [r if r is not None else BatchRun(None, 0, "not run") for r in self._results]
