@@ -85,8 +85,9 @@ def run_batch(a, b, records, tables, which, dest, columns, out, done):
 class BatchLog:
     """What a batch keeps of its drives' tick logs: ``columns`` (LOG_COLUMNS names) at ticks ``keep``.
 
-    ``values[i, c]`` is drive i's column ``columns[c]`` over the kept ticks (contiguous, float64);
-    ``done[i]`` the ticks drive i ran (< n: its plant diverged).
+    ``values[i, c]`` is drive i's column ``columns[c]`` over the kept ticks (contiguous, float64; not
+    initialised: only the ticks a drive ran are defined); ``done[i]`` the ticks drive i ran (< n: its plant
+    diverged).
     """
 
     def __init__(self, n_drives: int, n_ticks: int, columns: tuple[str, ...], keep: np.ndarray) -> None:
@@ -97,7 +98,7 @@ class BatchLog:
         self.n_ticks = n_ticks
         self.dest = np.where(keep, np.cumsum(keep) - 1, -1).astype(np.int64)
         self._cols = np.array([LOG_COLUMNS.index(c) for c in self.columns], dtype=np.int64)
-        self.values = np.zeros((n_drives, len(self.columns), int(keep.sum())))
+        self.values = np.empty((n_drives, len(self.columns), int(keep.sum())))  # the kernel fills what is read
         self.done = np.zeros(n_drives, dtype=np.int64)
 
     def series(self, i: int) -> dict[str, np.ndarray]:

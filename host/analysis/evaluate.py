@@ -211,30 +211,47 @@ def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
     return metrics_from(sc, plan, values, series)
 
 
+def batch_metric_values(scenarios: Sequence[Scenario], values: np.ndarray, columns: Sequence[str],
+                        live: np.ndarray) -> np.ndarray:
+    """The compiled half of :func:`evaluate_batch`: (runs, 14) float64, NaN where undefined or not live.
+
+    One compiled call, in parallel over runs, that holds no GIL while it runs; :func:`batch_metrics_from`
+    turns its rows into results.
+    """
+    n_runs = len(scenarios)
+    if values.ndim != 3 or values.shape[:2] != (n_runs, len(columns)) or len(live) != n_runs:
+        raise ValueError("values must be (runs, columns, samples) and live one flag per run")
+    out = np.full((n_runs, len(m.METRIC_KEYS)), np.nan)
+    if n_runs:
+        signal_rows = np.array([list(columns).index(c) if c in columns else -1 for c in _KERNEL_SIGNALS],
+                               np.int64)
+        plans = np.stack([window_plan(sc).rows for sc in scenarios])
+        _k().batch_metrics(np.ascontiguousarray(values, dtype=np.float64), signal_rows, plans,
+                           np.asarray(live, dtype=np.bool_), out)
+    return out
+
+
+def batch_metrics_from(scenarios: Sequence[Scenario], computed: np.ndarray, values: np.ndarray,
+                       columns: Sequence[str], live: np.ndarray) -> list[dict[str, float | None] | None]:
+    """Each live run's :func:`evaluate` result from :func:`batch_metric_values`' rows (``computed``) and, for
+    the spectral metrics, its samples in ``values``; None for the others."""
+    results: list[dict[str, float | None] | None] = [None] * len(scenarios)
+    for i, sc in enumerate(scenarios):
+        if live[i]:
+            plan = window_plan(sc)
+            series = {c: values[i, k] for k, c in enumerate(columns)} if plan.spectral else {}
+            results[i] = metrics_from(sc, plan, computed[i], series)
+    return results
+
+
 def evaluate_batch(scenarios: Sequence[Scenario], values: np.ndarray, columns: Sequence[str],
                    live: np.ndarray) -> list[dict[str, float | None] | None]:
-    """:func:`evaluate` of many runs at once, from a batch's kept samples (host.sweep.batch), in one
-    compiled call, in parallel over runs.
+    """:func:`evaluate` of many runs at once, from a batch's kept samples (host.sweep.batch).
 
     ``values`` is (runs, len(columns), samples) float64, ``columns`` names its rows (``t`` and at least
     the :func:`signals_needed` of each scenario), ``live[i]`` says whether run i is to be evaluated (None
     in its place otherwise). The scenarios must have the same number of windows. Each result equals
     ``evaluate(scenarios[i], {c: values[i, k] ...})``: the same kernels on the same samples.
     """
-    n_runs = len(scenarios)
-    if values.ndim != 3 or values.shape[:2] != (n_runs, len(columns)) or len(live) != n_runs:
-        raise ValueError("values must be (runs, columns, samples) and live one flag per run")
-    results: list[dict[str, float | None] | None] = [None] * n_runs
-    if not n_runs:
-        return results
-    plans = [window_plan(sc) for sc in scenarios]
-    signal_rows = np.array([list(columns).index(c) if c in columns else -1 for c in _KERNEL_SIGNALS], np.int64)
-    out = np.full((n_runs, len(m.METRIC_KEYS)), np.nan)
-    live = np.asarray(live, dtype=np.bool_)
-    _k().batch_metrics(np.ascontiguousarray(values, dtype=np.float64), signal_rows,
-                       np.stack([p.rows for p in plans]), live, out)
-    for i, sc in enumerate(scenarios):
-        if live[i]:
-            series = {c: values[i, k] for k, c in enumerate(columns)} if plans[i].spectral else {}
-            results[i] = metrics_from(sc, plans[i], out[i], series)
-    return results
+    computed = batch_metric_values(scenarios, values, columns, live)
+    return batch_metrics_from(scenarios, computed, values, columns, live)

@@ -14,9 +14,10 @@ Memory: the batch keeps only what ``evaluate`` reads, the signals its metrics ne
 (:func:`host.analysis.evaluate.signals_needed`) at the ticks inside the scenario's metric windows, e.g.
 16 runs of Case 2 (t, ω*, ω, i_q): 16 × 4 × 6000 ticks × 8 B = 3.1 MB; it is dropped once the metrics are computed.
 
-A batch is prepared (:class:`Batch`, Python), run (:meth:`Batch.run`, compiled; the GIL is released while
-the ticks run) and evaluated (:meth:`Batch.results`, compiled, then a dict per run) in three steps, so that a
-caller can overlap one batch's compiled ticks with the Python work of others (host.sweep.engine.run_local).
+A batch is prepared (:class:`Batch`, Python), run (:meth:`Batch.run`, compiled: the ticks, then the
+metrics; the GIL is released meanwhile) and turned into results (:meth:`Batch.results`, a dict per run,
+Python) in three steps, so that a caller can overlap one batch's compiled work with the Python work of
+others (host.sweep.engine.run_local).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from firmware_sim.config import DriveCfg
 from firmware_sim.drive import Drive, PlantShift
 from firmware_sim.errors import DriveError
 from firmware_sim.mcu.batch import BatchLog, run_drives
-from host.analysis.evaluate import evaluate_batch, signals_needed
+from host.analysis.evaluate import batch_metric_values, batch_metrics_from, signals_needed
 from host.errors import HostError
 from host.scenario import Scenario
 from host.simulate import build_drive, drive_cfg_for, scenario_inputs, segments, window_mask
@@ -70,6 +71,10 @@ class _Group:
     tables: list[np.ndarray] = field(default_factory=list)
     which: list[int] = field(default_factory=list)
     table_of: dict[tuple, int] = field(default_factory=dict)
+    live: np.ndarray | None = None
+    """After Batch.run: which members ran to the end (set up, not diverged)."""
+    computed: np.ndarray | None = None
+    """After Batch.run: their metric values (host.analysis.evaluate.batch_metric_values)."""
 
 
 def _kept_ticks(sc: Scenario, n: int, T_s: float) -> np.ndarray:
@@ -144,7 +149,8 @@ class Batch:
             self._logs[id(g)] = log
 
     def run(self) -> Batch:
-        """Run every group's drives through their segments (compiled; no GIL held while ticks run)."""
+        """Run every group's drives through their segments, then compute their metrics (compiled, in
+        parallel over drives; no GIL held)."""
         for g in self._groups:
             records, log = self._records[id(g)], self._logs[id(g)]
             tables = np.stack(g.tables)
@@ -155,20 +161,21 @@ class Batch:
                     if shift is not None and mem.drive is not None:
                         mem.drive.set_plant_shift(shift)
                 run_drives(records, tables, which, a, b, log)
+            g.live = np.array([mem.drive is not None and log.done[i] >= g.n for i, mem in enumerate(g.members)],
+                              dtype=bool)
+            g.computed = batch_metric_values([mem.sc for mem in g.members], log.values, log.columns, g.live)
         return self
 
     def results(self) -> list[BatchRun]:
-        """Each item's outcome, in order: the metrics of each group's kept samples in one compiled call
-        (:func:`host.analysis.evaluate.evaluate_batch`, the kernels ``evaluate`` runs)."""
+        """Each item's outcome, in order (after :meth:`run`): the metrics as dicts
+        (:func:`host.analysis.evaluate.batch_metrics_from`), a diverged run as such."""
         for g in self._groups:
             log = self._logs[id(g)]
-            live = np.array([mem.drive is not None and log.done[i] >= g.n for i, mem in enumerate(g.members)],
-                            dtype=bool)
-            metrics = evaluate_batch([mem.sc for mem in g.members], log.values, log.columns, live)
+            metrics = batch_metrics_from([mem.sc for mem in g.members], g.computed, log.values, log.columns, g.live)
             for i, mem in enumerate(g.members):
                 if mem.drive is None:
                     continue
-                if not live[i]:
+                if not g.live[i]:
                     self._results[mem.idx] = BatchRun(None, mem.drive.fault, "plant state is not finite",
                                                       diverged=True)
                     continue
