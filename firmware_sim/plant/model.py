@@ -88,12 +88,21 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
     d(mean i_q)/dα), in A and A·s²/rad.
     """
     a = R_s / L
+    return dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, np.exp(-a * h), a * a, 1.0 / R_s,
+                               -n_p * psi_f / L, 0.5 * h * h)
+
+
+@jit
+def dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, decay, a2, inv_R, g_im, half_h2):
+    """:func:`dq_current_step` with the terms that depend only on the plant and h given: a = R_s/L,
+    decay = exp(−a·h), a2 = a·a, inv_R = 1/R_s, g_im = −n_p·ψ_f/L, half_h2 = 0.5·h·h (as computed there).
+    A tick's steps all share them (:func:`exact_constants`), so they are computed once per call of the tick."""
     phi = w_r * h
     c_phi = np.cos(phi)
     s_phi = np.sin(phi)
     turn = complex(c_phi, -s_phi)  # e^{−jω_r h}
-    E = np.exp(-a * h) * turn
-    inv_b = complex(a, -w_r) / (a * a + w_r * w_r)  # 1/b, so that no complex division is left
+    E = decay * turn
+    inv_b = complex(a, -w_r) / (a2 + w_r * w_r)  # 1/b, so that no complex division is left
     one_minus_E = 1.0 - E
     B = one_minus_E * inv_b
     h_minus_B = h - B
@@ -102,14 +111,14 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
     else:
         W = complex(s_phi / w_r, (c_phi - 1.0) / w_r)
     z = complex(i_d, i_q)
-    w = complex(v_d, v_q) * (1.0 / R_s)
-    G = complex(0.0, -n_p * psi_f / L)
+    w = complex(v_d, v_q) * inv_R
+    G = complex(0.0, g_im)
     emf = (G * omega) * inv_b
     z0 = z * E + w * (turn - E) + emf * one_minus_E
     G_over_b = G * inv_b
     z_alpha = G_over_b * h_minus_B
     mean0 = (z * B + w * (W - B) + emf * h_minus_B).imag / h
-    mean_alpha = (G_over_b * (0.5 * h * h - h_minus_B * inv_b)).imag / h
+    mean_alpha = (G_over_b * (half_h2 - h_minus_B * inv_b)).imag / h
     return z0.real, z0.imag, z_alpha.real, z_alpha.imag, mean0, mean_alpha
 
 
@@ -146,6 +155,23 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     uses the speed predicted at mid-step from the start torque (a second-order effect). The load's end
     value is taken at the predicted angle.
     """
+    _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, exact_constants(pp, h))
+
+
+@jit
+def exact_constants(pp, h):
+    """The terms of an exact step of h (s) that depend only on the plant parameters ``pp`` and h:
+    (K_t (N·m/A), a = R_s/L (1/s), exp(−a·h), a·a, 1/R_s (1/Ω), −n_p·ψ_f/L, 0.5·h·h (s²)), computed as
+    :func:`_advance_exact` and :func:`dq_current_step` compute them."""
+    a = pp.R_s / pp.L
+    return (electromagnetic_torque(1.0, pp.psi_f, pp.n_p), a, np.exp(-a * h), a * a, 1.0 / pp.R_s,
+            -pp.n_p * pp.psi_f / pp.L, 0.5 * h * h)
+
+
+@jit
+def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
+    """:func:`_advance_exact` given ``c = exact_constants(pp, h)``."""
+    K_t, a, decay, a2, inv_R, g_im, half_h2 = c
     n_p = pp.n_p
     t = ps.t
     theta_e = n_p * ps.theta_m
@@ -155,11 +181,10 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     w_mid = w0 + 0.5 * h * (electromagnetic_torque(ps.i_q, pp.psi_f, n_p) - T_L0 - pp.B * w0) / pp.J
     T_L1 = load_torque(t + h, n_p * (ps.theta_m + h * w_mid), pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
                        pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
-    K_t = electromagnetic_torque(1.0, pp.psi_f, n_p)
     if pwm_on:
         v_d, v_q = park_cs(v_alpha, v_beta, cos_e, sin_e)
-        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step(ps.i_d, ps.i_q, v_d, v_q, n_p * w_mid, w0, pp.R_s, pp.L,
-                                                          pp.psi_f, n_p, h)
+        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step_pre(ps.i_d, ps.i_q, v_d, v_q, n_p * w_mid, w0, h, a, decay,
+                                                              a2, inv_R, g_im, half_h2)
     else:
         d0, q0, d_a, q_a, mean0, mean_a = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     alpha = ((K_t * mean0 - 0.5 * (T_L0 + T_L1) - pp.B * w0)
@@ -216,13 +241,30 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
     """Integrate ``ps`` over T_s (s) in n steps of ``pp.integrator`` (the exact one takes at least
     ``exact_substeps``) with (v_α, v_β) (V) held and not limited (see plant_advance); cos_e, sin_e of
     the electrical angle at the start. The switching inverter calls it once per switch interval."""
+    n = plant_steps(pp, T_s, n)
+    h = T_s / n
+    c = exact_constants(pp, h) if pp.integrator == PLANT_EXACT else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e)
+
+
+@jit
+def plant_steps(pp, T_s, n):
+    """Steps :func:`plant_integrate` takes over T_s (s) when asked for n: with the exact integrator at least
+    :func:`exact_substeps`."""
+    if pp.integrator == PLANT_EXACT:
+        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
+    return n
+
+
+@jit
+def plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e):
+    """:func:`plant_integrate` given its step count n = :func:`plant_steps`, h = T_s/n and, for the exact
+    integrator, ``c = exact_constants(pp, h)``: the tick computes them once per call (pp is constant
+    within one)."""
     if not pwm_on:
         ps.i_d = 0.0
         ps.i_q = 0.0
     exact = pp.integrator == PLANT_EXACT
-    if exact:
-        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
-    h = T_s / n
     t_end = ps.t + T_s
     for k in range(n):
         if exact:
@@ -230,7 +272,7 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
                 theta_e = pp.n_p * ps.theta_m
                 cos_e = np.cos(theta_e)
                 sin_e = np.sin(theta_e)
-            _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e)
+            _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c)
         else:
             _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h)
     two_pi = 2.0 * np.pi
