@@ -9,6 +9,9 @@ One call of :func:`run_ticks` runs n ticks in compiled code. Within tick k (time
 3. the plant integrates t_k → t_k + T_s with the voltage computed on tick k − 1: that is the
    one-tick computational delay of a real MCU, whose PWM registers take effect next period;
 4. the PWM register takes the new command.
+
+Steps 2 and 3 share no data (the plant uses the command of tick k − 1, the firmware only the samples of
+step 1), so the code runs 3 before 2: the same values, with the two dependency chains overlapping in the CPU.
 """
 
 from __future__ import annotations
@@ -36,11 +39,12 @@ from firmware_sim.mcu.layout import (
     FAULT_OVER_CURRENT,
     FAULT_OVER_SPEED,
     FAULT_PLANT_DIVERGED,
+    PLANT_EXACT,
 )
 from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
 from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance
-from firmware_sim.plant.model import plant_advance_cs
+from firmware_sim.plant.model import exact_constants, plant_integrate_pre, plant_steps
 
 
 @jit
@@ -206,6 +210,11 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
     logging = log.shape[0] == n
     two_pi = 2.0 * np.pi
     segments = np.empty((7, 3))  # switching inverter: the period's constant-voltage intervals
+    # the average inverter's plant step: pp is constant within a call (only pp.load_base changes, per tick)
+    v_limit = pp.v_dc / np.sqrt(3.0)
+    n_steps = plant_steps(pp, pp.T_s, int(pp.substeps))
+    h = pp.T_s / n_steps
+    c_exact = exact_constants(pp, h) if pp.integrator == PLANT_EXACT else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     pp.load_base = load_nm
     for j in range(n):
         if tabled:
@@ -242,27 +251,32 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
         if noisy:
             w_meas += ns.speed_std * n_speed
         theta_e = wrap_angle(F(pp.n_p * theta_m - two_pi * np.floor(pp.n_p * theta_m / two_pi)))
-        firmware_tick(fp, fs, adc_sample(F(i_a), fp.adc_lsb, fp.adc_fs), adc_sample(F(i_b), fp.adc_lsb, fp.adc_fs),
-                      theta_e, F(w_meas), F(pp.v_dc), F(ref), F(rate))
-        if logging:
-            row = log[j]
-            row[0] = ps.t
-            row[1] = ref
-            row[2] = ps.omega
-            row[3] = w_meas
-            row[4] = ps.i_d
-            row[5] = ps.i_q
-            row[6] = fs.i_q_ref
-            row[7] = fs.v_d
-            row[8] = fs.v_q
-            row[9] = ps.T_e
-            row[10] = ps.T_L
-            row[11] = fs.s
-            row[12] = fs.T_hat
+        i_a_adc = adc_sample(F(i_a), fp.adc_lsb, fp.adc_fs)
+        i_b_adc = adc_sample(F(i_b), fp.adc_lsb, fp.adc_fs)
+        if logging:  # the plant's and the inputs' columns, before the plant advances
+            log[j, 0] = ps.t
+            log[j, 1] = ref
+            log[j, 2] = ps.omega
+            log[j, 3] = w_meas
+            log[j, 4] = ps.i_d
+            log[j, 5] = ps.i_q
+            log[j, 9] = ps.T_e
+            log[j, 10] = ps.T_L
+        # The plant advances on the command of tick k − 1 (ps.v_alpha, ps.v_beta, ps.pwm_on), so it does not
+        # depend on this tick's firmware, which reads only the samples above: advancing it first changes no
+        # value, and lets the CPU overlap the two long dependency chains.
         if pp.inverter == INVERTER_SWITCHING and ps.pwm_on != 0.0:
             switching_advance(ps, pp, ps.v_alpha, ps.v_beta, segments)
         else:
-            plant_advance_cs(ps, pp, ps.v_alpha, ps.v_beta, ps.pwm_on != 0.0, pp.T_s, cos_e, sin_e)
+            v_alpha, v_beta = limit_magnitude(ps.v_alpha, ps.v_beta, v_limit)  # as plant_advance_cs
+            plant_integrate_pre(ps, pp, v_alpha, v_beta, ps.pwm_on != 0.0, pp.T_s, n_steps, h, c_exact, cos_e, sin_e)
+        firmware_tick(fp, fs, i_a_adc, i_b_adc, theta_e, F(w_meas), F(pp.v_dc), F(ref), F(rate))
+        if logging:
+            log[j, 6] = fs.i_q_ref
+            log[j, 7] = fs.v_d
+            log[j, 8] = fs.v_q
+            log[j, 11] = fs.s
+            log[j, 12] = fs.T_hat
         ps.v_alpha = float(fs.v_alpha)
         ps.v_beta = float(fs.v_beta)
         ps.pwm_on = float(fs.pwm_on)
