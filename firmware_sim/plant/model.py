@@ -10,9 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_sim._jit import jit
+from firmware_sim._jit import _compile, jit
 from firmware_sim.control.transforms import limit_magnitude, park, park_cs
 from firmware_sim.mcu.layout import PLANT_EXACT
+
+
+def _jit_inline(fn):
+    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
+    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
+    on its own, as before)."""
+    return _compile(fn, inline="always")
 
 
 @jit
@@ -92,7 +99,7 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
                                -n_p * psi_f / L, 0.5 * h * h)
 
 
-@jit
+@_jit_inline
 def dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, decay, a2, inv_R, g_im, half_h2):
     """:func:`dq_current_step` with the terms that depend only on the plant and h given: a = R_s/L,
     decay = exp(−a·h), a2 = a·a, inv_R = 1/R_s, g_im = −n_p·ψ_f/L, half_h2 = 0.5·h·h (as computed there).
@@ -168,7 +175,7 @@ def exact_constants(pp, h):
             -pp.n_p * pp.psi_f / pp.L, 0.5 * h * h)
 
 
-@jit
+@_jit_inline
 def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
     """:func:`_advance_exact` given ``c = exact_constants(pp, h)``."""
     K_t, a, decay, a2, inv_R, g_im, half_h2 = c
@@ -256,7 +263,7 @@ def plant_steps(pp, T_s, n):
     return n
 
 
-@jit
+@_jit_inline
 def plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e):
     """:func:`plant_integrate` given its step count n = :func:`plant_steps`, h = T_s/n and, for the exact
     integrator, ``c = exact_constants(pp, h)``: the tick computes them once per call (pp is constant
