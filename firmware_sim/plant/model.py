@@ -60,7 +60,7 @@ def pmsm_derivatives(i_d, i_q, omega, v_d, v_q, T_L, R_s, L, psi_f, n_p, J, B):
     return did, diq, dw
 
 
-@jit
+@_jit_inline
 def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
     theta_e = pp.n_p * x_th
     T_L = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
@@ -204,7 +204,7 @@ def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
     ps.t = t + h
 
 
-@jit
+@_jit_inline
 def _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h):
     """One classical RK4 step of h (s) on (i_d, i_q, ω, θ_m)."""
     t = ps.t
