@@ -12,16 +12,23 @@ import pytest
 
 from firmware_sim.mcu.layout import PLANT_EXACT, PLANT_PARAM_DTYPE, PLANT_RK4, PLANT_STATE_DTYPE
 from firmware_sim.plant import model
+from firmware_sim.plant.inverter import phase_currents, switching_advance, switching_advance_cs, switching_segments
 from firmware_sim.plant.model import (
+    EXACT_MAX_COUPLING_STEP,
+    EXACT_MAX_SUBSTEPS,
     _advance_rk4,
     dq_current_step,
     dq_current_step_pre,
     electromagnetic_torque,
     exact_constants,
+    exact_natural_frequency,
+    exact_plant_terms,
     exact_substeps,
+    exact_substeps_at,
     load_torque,
     plant_integrate,
     plant_integrate_pre,
+    plant_integrate_terms,
     plant_steps,
 )
 from firmware_sim.plant.motor import MotorPars
@@ -92,13 +99,36 @@ def _ref_advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
 
 
 @_njit
+def _ref_exact_substeps(T_s, n_p, psi_f, J, L):
+    w_n = n_p * psi_f * np.sqrt(1.5 / (J * L))
+    steps = np.ceil(T_s * w_n / EXACT_MAX_COUPLING_STEP)
+    if not steps < EXACT_MAX_SUBSTEPS:
+        return EXACT_MAX_SUBSTEPS
+    return int(steps)
+
+
+@_njit
+def _ref_switching_advance(ps, pp, v_alpha, v_beta, segments):
+    i_a, i_b, i_c = phase_currents(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
+    n = switching_segments(v_alpha, v_beta, i_a, i_b, i_c, pp.v_dc, pp.T_s, pp.dead_time, pp.device_drop,
+                           segments)
+    h_max = pp.T_s / pp.substeps
+    for k in range(n):
+        duration = segments[k, 0]
+        steps = max(1, int(np.ceil(duration / h_max - 1e-9)))
+        theta_e = pp.n_p * ps.theta_m
+        _ref_plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, duration, steps, np.cos(theta_e),
+                             np.sin(theta_e))
+
+
+@_njit
 def _ref_plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
     if not pwm_on:
         ps.i_d = 0.0
         ps.i_q = 0.0
     exact = pp.integrator == PLANT_EXACT
     if exact:
-        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
+        n = max(n, _ref_exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
     h = T_s / n
     t_end = ps.t + T_s
     for k in range(n):
@@ -180,6 +210,9 @@ def test_plant_integrate_and_its_pre_form_are_the_old_plant_integrate(integrator
                  if integrator == PLANT_EXACT else substeps)
     h = T_s / n
     c = exact_constants(pp[0], h)
+    w_n = exact_natural_frequency(M.n_p, pp[0]["psi_f"], pp[0]["J"], pp[0]["L"])
+    terms = exact_plant_terms(pp[0])
+    ps_terms = ps.copy()
     for k in range(300):
         v_alpha, v_beta = rng.normal(0, 120, 2)
         pwm_on = k % 50 != 7
@@ -188,8 +221,10 @@ def test_plant_integrate_and_its_pre_form_are_the_old_plant_integrate(integrator
         _ref_plant_integrate(ps_ref[0], pp[0], v_alpha, v_beta, pwm_on, T_s, substeps, *cs)
         plant_integrate(ps_new[0], pp[0], v_alpha, v_beta, pwm_on, T_s, substeps, *cs)
         plant_integrate_pre(ps_pre[0], pp[0], v_alpha, v_beta, pwm_on, T_s, n, h, c, *cs)
+        plant_integrate_terms(ps_terms[0], pp[0], v_alpha, v_beta, pwm_on, T_s, substeps, *cs, w_n, terms)
         assert ps_new.tobytes() == ps_ref.tobytes()
         assert ps_pre.tobytes() == ps_ref.tobytes()
+        assert ps_terms.tobytes() == ps_ref.tobytes()
 
 
 def test_exact_constants_are_the_terms_the_exact_step_computed() -> None:
@@ -202,3 +237,35 @@ def test_exact_constants_are_the_terms_the_exact_step_computed() -> None:
             -p["n_p"] * p["psi_f"] / p["L"], 0.5 * h * h)
     assert _bits(*exact_constants(p, h)) == _bits(*want)
     assert _bits(*model.exact_constants.py_func(pp.view(np.recarray)[0], h)) == _bits(*want)
+
+
+def test_exact_substeps_at_the_natural_frequency_is_the_old_exact_substeps() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        args = (1e-4 / rng.choice([1, 7]), float(M.n_p), M.psi_f * rng.uniform(0.5, 3),
+                M.J * rng.choice([1, 0.01, 0.0]), M.L * rng.choice([1, 0.01, 1e-6]))
+        want = _ref_exact_substeps(*args)
+        assert exact_substeps(*args) == want
+        assert exact_substeps_at(args[0], exact_natural_frequency(*args[1:])) == want
+
+
+@pytest.mark.parametrize("integrator", [PLANT_EXACT, PLANT_RK4])
+@pytest.mark.parametrize(("dead_time", "drop"), [(0.0, 0.0), (2e-6, 1.0)])
+def test_switching_advance_and_its_cs_form_are_the_old_switching_advance(integrator, dead_time, drop) -> None:
+    rng = np.random.default_rng(17)
+    pp, ps = _plant(integrator, 0.3, 0.5, 2, rng)
+    pp[0]["inverter"], pp[0]["dead_time"], pp[0]["device_drop"] = 1.0, dead_time, drop
+    ps_ref, ps_new, ps_cs = ps.copy(), ps.copy(), ps.copy()
+    seg = np.empty((7, 3))
+    edges = np.empty(8)
+    w_n = exact_natural_frequency(M.n_p, pp[0]["psi_f"], pp[0]["J"], pp[0]["L"])
+    terms = exact_plant_terms(pp[0])
+    for _ in range(200):
+        v_alpha, v_beta = rng.normal(0, 150, 2)
+        _ref_switching_advance(ps_ref[0], pp[0], v_alpha, v_beta, seg)
+        switching_advance(ps_new[0], pp[0], v_alpha, v_beta, seg)
+        theta_e = M.n_p * ps_cs[0]["theta_m"]
+        switching_advance_cs(ps_cs[0], pp[0], v_alpha, v_beta, seg, edges, np.cos(theta_e), np.sin(theta_e), w_n,
+                             terms)
+        assert ps_new.tobytes() == ps_ref.tobytes()
+        assert ps_cs.tobytes() == ps_ref.tobytes()

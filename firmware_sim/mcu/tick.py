@@ -43,8 +43,14 @@ from firmware_sim.mcu.layout import (
 )
 from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
-from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance
-from firmware_sim.plant.model import exact_constants, plant_integrate_pre, plant_steps
+from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance_cs
+from firmware_sim.plant.model import (
+    exact_constants,
+    exact_natural_frequency,
+    exact_plant_terms,
+    plant_integrate_pre,
+    plant_steps,
+)
 
 
 def _jit_inline(fn):
@@ -217,11 +223,14 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
     logging = log.shape[0] == n
     two_pi = 2.0 * np.pi
     segments = np.empty((7, 3))  # switching inverter: the period's constant-voltage intervals
+    edges = np.empty(8)  # and its switching instants
     # the average inverter's plant step: pp is constant within a call (only pp.load_base changes, per tick)
     v_limit = pp.v_dc / np.sqrt(3.0)
     n_steps = plant_steps(pp, pp.T_s, int(pp.substeps))
     h = pp.T_s / n_steps
     c_exact = exact_constants(pp, h) if pp.integrator == PLANT_EXACT else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    w_n = exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L)  # the switching inverter's intervals
+    terms = exact_plant_terms(pp)
     pp.load_base = load_nm
     for j in range(n):
         if tabled:
@@ -273,7 +282,7 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
         # depend on this tick's firmware, which reads only the samples above: advancing it first changes no
         # value, and lets the CPU overlap the two long dependency chains.
         if pp.inverter == INVERTER_SWITCHING and ps.pwm_on != 0.0:
-            switching_advance(ps, pp, ps.v_alpha, ps.v_beta, segments)
+            switching_advance_cs(ps, pp, ps.v_alpha, ps.v_beta, segments, edges, cos_e, sin_e, w_n, terms)
         else:
             v_alpha, v_beta = limit_magnitude(ps.v_alpha, ps.v_beta, v_limit)  # as plant_advance_cs
             plant_integrate_pre(ps, pp, v_alpha, v_beta, ps.pwm_on != 0.0, pp.T_s, n_steps, h, c_exact, cos_e, sin_e)

@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_sim._jit import jit
-from firmware_sim.control.transforms import inverse_clarke, inverse_park
-from firmware_sim.plant.model import plant_integrate
+from firmware_sim.control.transforms import inverse_clarke, inverse_park, inverse_park_cs
+from firmware_sim.plant.model import exact_natural_frequency, exact_plant_terms, plant_integrate_terms
 
 INVERTER_SWITCHING = 1.0
 """Plant parameter ``inverter`` for this model: the index of "switching" in ``config.INVERTERS``."""
@@ -75,8 +75,15 @@ def switching_segments(v_alpha, v_beta, i_a, i_b, i_c, v_dc, T_s, dead_time, dev
 
     Returns the number of intervals. Phase currents i_a, i_b, i_c (A) set the dead-time and drop signs.
     """
+    return switching_segments_into(v_alpha, v_beta, i_a, i_b, i_c, v_dc, T_s, dead_time, device_drop, out,
+                                   np.empty(8))
+
+
+@jit
+def switching_segments_into(v_alpha, v_beta, i_a, i_b, i_c, v_dc, T_s, dead_time, device_drop, out, edges):
+    """:func:`switching_segments` with its eight switching instants sorted in the scratch array ``edges``
+    (float64, length 8) instead of a new one: the tick allocates nothing per period."""
     da, db, dc = svpwm_duties(v_alpha, v_beta, v_dc)
-    edges = np.empty(8)
     on_a, off_a = pole_edges(da, i_a, T_s, dead_time)
     on_b, off_b = pole_edges(db, i_b, T_s, dead_time)
     on_c, off_c = pole_edges(dc, i_c, T_s, dead_time)
@@ -128,13 +135,27 @@ def switching_advance(ps, pp, v_alpha, v_beta, segments):
     The period's intervals are integrated one after the other, each in steps of at most
     T_s/pp.substeps (at least one step per interval). ``segments`` is a (7, 3) float64 scratch array.
     """
-    i_a, i_b, i_c = phase_currents(ps.i_d, ps.i_q, pp.n_p * ps.theta_m)
-    n = switching_segments(v_alpha, v_beta, i_a, i_b, i_c, pp.v_dc, pp.T_s, pp.dead_time, pp.device_drop,
-                           segments)
+    theta_e = pp.n_p * ps.theta_m
+    switching_advance_cs(ps, pp, v_alpha, v_beta, segments, np.empty(8), np.cos(theta_e), np.sin(theta_e),
+                         exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L), exact_plant_terms(pp))
+
+
+@jit
+def switching_advance_cs(ps, pp, v_alpha, v_beta, segments, edges, cos_e, sin_e, w_n, terms):
+    """:func:`switching_advance` given a float64 scratch ``edges`` of length 8, cos_e, sin_e of the electrical
+    angle n_p·θ_m at the start (the tick has them from sampling the currents: the phase currents and the first
+    interval use them) and the plant's w_n = exact_natural_frequency and terms = exact_plant_terms (constant
+    within a call of the tick)."""
+    i_alpha, i_beta = inverse_park_cs(ps.i_d, ps.i_q, cos_e, sin_e)  # as phase_currents
+    i_a, i_b = inverse_clarke(i_alpha, i_beta)
+    n = switching_segments_into(v_alpha, v_beta, i_a, i_b, -i_a - i_b, pp.v_dc, pp.T_s, pp.dead_time,
+                                pp.device_drop, segments, edges)
     h_max = pp.T_s / pp.substeps
     for k in range(n):
         duration = segments[k, 0]
         steps = max(1, int(np.ceil(duration / h_max - 1e-9)))
-        theta_e = pp.n_p * ps.theta_m
-        plant_integrate(ps, pp, segments[k, 1], segments[k, 2], True, duration, steps, np.cos(theta_e),
-                        np.sin(theta_e))
+        if k > 0:
+            theta_e = pp.n_p * ps.theta_m
+            cos_e = np.cos(theta_e)
+            sin_e = np.sin(theta_e)
+        plant_integrate_terms(ps, pp, segments[k, 1], segments[k, 2], True, duration, steps, cos_e, sin_e, w_n, terms)

@@ -144,7 +144,18 @@ def exact_substeps(T_s, n_p, psi_f, J, L):
     of the loop ω → back-EMF → i_q → T_e → ω. The paper's motor has ω_n ≈ 570 rad/s: one step per
     100 µs tick; a plant shifted to 1 % of its L and J needs about 60.
     """
-    w_n = n_p * psi_f * np.sqrt(1.5 / (J * L))
+    return exact_substeps_at(T_s, exact_natural_frequency(n_p, psi_f, J, L))
+
+
+@jit
+def exact_natural_frequency(n_p, psi_f, J, L):
+    """ω_n = n_p ψ_f √(1.5/(J L)) (rad/s) of :func:`exact_substeps`."""
+    return n_p * psi_f * np.sqrt(1.5 / (J * L))
+
+
+@jit
+def exact_substeps_at(T_s, w_n):
+    """:func:`exact_substeps` given ω_n = :func:`exact_natural_frequency` (rad/s)."""
     steps = np.ceil(T_s * w_n / EXACT_MAX_COUPLING_STEP)
     if not steps < EXACT_MAX_SUBSTEPS:  # also NaN or inf (L or J zero: the state turns NaN, as it should)
         return EXACT_MAX_SUBSTEPS
@@ -170,9 +181,21 @@ def exact_constants(pp, h):
     """The terms of an exact step of h (s) that depend only on the plant parameters ``pp`` and h:
     (K_t (N·m/A), a = R_s/L (1/s), exp(−a·h), a·a, 1/R_s (1/Ω), −n_p·ψ_f/L, 0.5·h·h (s²)), computed as
     :func:`_advance_exact` and :func:`dq_current_step` compute them."""
+    return exact_constants_at(exact_plant_terms(pp), h)
+
+
+@jit
+def exact_plant_terms(pp):
+    """The part of :func:`exact_constants` that does not depend on h: (K_t, a = R_s/L, a·a, 1/R_s, −n_p·ψ_f/L)."""
     a = pp.R_s / pp.L
-    return (electromagnetic_torque(1.0, pp.psi_f, pp.n_p), a, np.exp(-a * h), a * a, 1.0 / pp.R_s,
-            -pp.n_p * pp.psi_f / pp.L, 0.5 * h * h)
+    return electromagnetic_torque(1.0, pp.psi_f, pp.n_p), a, a * a, 1.0 / pp.R_s, -pp.n_p * pp.psi_f / pp.L
+
+
+@jit
+def exact_constants_at(terms, h):
+    """:func:`exact_constants` given ``terms = exact_plant_terms(pp)``."""
+    K_t, a, a2, inv_R, g_im = terms
+    return K_t, a, np.exp(-a * h), a2, inv_R, g_im, 0.5 * h * h
 
 
 @_jit_inline
@@ -248,9 +271,21 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
     """Integrate ``ps`` over T_s (s) in n steps of ``pp.integrator`` (the exact one takes at least
     ``exact_substeps``) with (v_α, v_β) (V) held and not limited (see plant_advance); cos_e, sin_e of
     the electrical angle at the start. The switching inverter calls it once per switch interval."""
-    n = plant_steps(pp, T_s, n)
-    h = T_s / n
-    c = exact_constants(pp, h) if pp.integrator == PLANT_EXACT else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e,
+                          exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L), exact_plant_terms(pp))
+
+
+@_jit_inline
+def plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e, w_n, terms):
+    """:func:`plant_integrate` given the terms that depend only on pp: w_n = :func:`exact_natural_frequency`
+    and ``terms = exact_plant_terms(pp)`` (the switching inverter's intervals of one call share them)."""
+    if pp.integrator == PLANT_EXACT:  # as plant_steps and exact_constants
+        n = max(n, exact_substeps_at(T_s, w_n))
+        h = T_s / n
+        c = exact_constants_at(terms, h)
+    else:
+        h = T_s / n
+        c = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e)
 
 
