@@ -10,9 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_sim._jit import jit
+from firmware_sim._jit import _compile, jit
 from firmware_sim.control.transforms import limit_magnitude, park, park_cs
 from firmware_sim.mcu.layout import PLANT_EXACT
+
+
+def _jit_inline(fn):
+    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
+    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
+    on its own, as before)."""
+    return _compile(fn, inline="always")
 
 
 @jit
@@ -53,7 +60,7 @@ def pmsm_derivatives(i_d, i_q, omega, v_d, v_q, T_L, R_s, L, psi_f, n_p, J, B):
     return did, diq, dw
 
 
-@jit
+@_jit_inline
 def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
     theta_e = pp.n_p * x_th
     T_L = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
@@ -88,12 +95,21 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
     d(mean i_q)/dα), in A and A·s²/rad.
     """
     a = R_s / L
+    return dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, np.exp(-a * h), a * a, 1.0 / R_s,
+                               -n_p * psi_f / L, 0.5 * h * h)
+
+
+@_jit_inline
+def dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, decay, a2, inv_R, g_im, half_h2):
+    """:func:`dq_current_step` with the terms that depend only on the plant and h given: a = R_s/L,
+    decay = exp(−a·h), a2 = a·a, inv_R = 1/R_s, g_im = −n_p·ψ_f/L, half_h2 = 0.5·h·h (as computed there).
+    A tick's steps all share them (:func:`exact_constants`), so they are computed once per call of the tick."""
     phi = w_r * h
     c_phi = np.cos(phi)
     s_phi = np.sin(phi)
     turn = complex(c_phi, -s_phi)  # e^{−jω_r h}
-    E = np.exp(-a * h) * turn
-    inv_b = complex(a, -w_r) / (a * a + w_r * w_r)  # 1/b, so that no complex division is left
+    E = decay * turn
+    inv_b = complex(a, -w_r) / (a2 + w_r * w_r)  # 1/b, so that no complex division is left
     one_minus_E = 1.0 - E
     B = one_minus_E * inv_b
     h_minus_B = h - B
@@ -102,14 +118,14 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
     else:
         W = complex(s_phi / w_r, (c_phi - 1.0) / w_r)
     z = complex(i_d, i_q)
-    w = complex(v_d, v_q) * (1.0 / R_s)
-    G = complex(0.0, -n_p * psi_f / L)
+    w = complex(v_d, v_q) * inv_R
+    G = complex(0.0, g_im)
     emf = (G * omega) * inv_b
     z0 = z * E + w * (turn - E) + emf * one_minus_E
     G_over_b = G * inv_b
     z_alpha = G_over_b * h_minus_B
     mean0 = (z * B + w * (W - B) + emf * h_minus_B).imag / h
-    mean_alpha = (G_over_b * (0.5 * h * h - h_minus_B * inv_b)).imag / h
+    mean_alpha = (G_over_b * (half_h2 - h_minus_B * inv_b)).imag / h
     return z0.real, z0.imag, z_alpha.real, z_alpha.imag, mean0, mean_alpha
 
 
@@ -128,7 +144,18 @@ def exact_substeps(T_s, n_p, psi_f, J, L):
     of the loop ω → back-EMF → i_q → T_e → ω. The paper's motor has ω_n ≈ 570 rad/s: one step per
     100 µs tick; a plant shifted to 1 % of its L and J needs about 60.
     """
-    w_n = n_p * psi_f * np.sqrt(1.5 / (J * L))
+    return exact_substeps_at(T_s, exact_natural_frequency(n_p, psi_f, J, L))
+
+
+@jit
+def exact_natural_frequency(n_p, psi_f, J, L):
+    """ω_n = n_p ψ_f √(1.5/(J L)) (rad/s) of :func:`exact_substeps`."""
+    return n_p * psi_f * np.sqrt(1.5 / (J * L))
+
+
+@jit
+def exact_substeps_at(T_s, w_n):
+    """:func:`exact_substeps` given ω_n = :func:`exact_natural_frequency` (rad/s)."""
     steps = np.ceil(T_s * w_n / EXACT_MAX_COUPLING_STEP)
     if not steps < EXACT_MAX_SUBSTEPS:  # also NaN or inf (L or J zero: the state turns NaN, as it should)
         return EXACT_MAX_SUBSTEPS
@@ -146,6 +173,35 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     uses the speed predicted at mid-step from the start torque (a second-order effect). The load's end
     value is taken at the predicted angle.
     """
+    _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, exact_constants(pp, h))
+
+
+@jit
+def exact_constants(pp, h):
+    """The terms of an exact step of h (s) that depend only on the plant parameters ``pp`` and h:
+    (K_t (N·m/A), a = R_s/L (1/s), exp(−a·h), a·a, 1/R_s (1/Ω), −n_p·ψ_f/L, 0.5·h·h (s²)), computed as
+    :func:`_advance_exact` and :func:`dq_current_step` compute them."""
+    return exact_constants_at(exact_plant_terms(pp), h)
+
+
+@jit
+def exact_plant_terms(pp):
+    """The part of :func:`exact_constants` that does not depend on h: (K_t, a = R_s/L, a·a, 1/R_s, −n_p·ψ_f/L)."""
+    a = pp.R_s / pp.L
+    return electromagnetic_torque(1.0, pp.psi_f, pp.n_p), a, a * a, 1.0 / pp.R_s, -pp.n_p * pp.psi_f / pp.L
+
+
+@jit
+def exact_constants_at(terms, h):
+    """:func:`exact_constants` given ``terms = exact_plant_terms(pp)``."""
+    K_t, a, a2, inv_R, g_im = terms
+    return K_t, a, np.exp(-a * h), a2, inv_R, g_im, 0.5 * h * h
+
+
+@_jit_inline
+def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
+    """:func:`_advance_exact` given ``c = exact_constants(pp, h)``."""
+    K_t, a, decay, a2, inv_R, g_im, half_h2 = c
     n_p = pp.n_p
     t = ps.t
     theta_e = n_p * ps.theta_m
@@ -155,11 +211,10 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     w_mid = w0 + 0.5 * h * (electromagnetic_torque(ps.i_q, pp.psi_f, n_p) - T_L0 - pp.B * w0) / pp.J
     T_L1 = load_torque(t + h, n_p * (ps.theta_m + h * w_mid), pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0,
                        pp.cog_order_1, pp.cog_amp_1, pp.cog_order_2, pp.cog_amp_2)
-    K_t = electromagnetic_torque(1.0, pp.psi_f, n_p)
     if pwm_on:
         v_d, v_q = park_cs(v_alpha, v_beta, cos_e, sin_e)
-        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step(ps.i_d, ps.i_q, v_d, v_q, n_p * w_mid, w0, pp.R_s, pp.L,
-                                                          pp.psi_f, n_p, h)
+        d0, q0, d_a, q_a, mean0, mean_a = dq_current_step_pre(ps.i_d, ps.i_q, v_d, v_q, n_p * w_mid, w0, h, a, decay,
+                                                              a2, inv_R, g_im, half_h2)
     else:
         d0, q0, d_a, q_a, mean0, mean_a = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     alpha = ((K_t * mean0 - 0.5 * (T_L0 + T_L1) - pp.B * w0)
@@ -172,7 +227,7 @@ def _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e):
     ps.t = t + h
 
 
-@jit
+@_jit_inline
 def _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h):
     """One classical RK4 step of h (s) on (i_d, i_q, ω, θ_m)."""
     t = ps.t
@@ -216,13 +271,42 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
     """Integrate ``ps`` over T_s (s) in n steps of ``pp.integrator`` (the exact one takes at least
     ``exact_substeps``) with (v_α, v_β) (V) held and not limited (see plant_advance); cos_e, sin_e of
     the electrical angle at the start. The switching inverter calls it once per switch interval."""
+    plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e,
+                          exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L), exact_plant_terms(pp))
+
+
+@_jit_inline
+def plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e, w_n, terms):
+    """:func:`plant_integrate` given the terms that depend only on pp: w_n = :func:`exact_natural_frequency`
+    and ``terms = exact_plant_terms(pp)`` (the switching inverter's intervals of one call share them)."""
+    if pp.integrator == PLANT_EXACT:  # as plant_steps and exact_constants
+        n = max(n, exact_substeps_at(T_s, w_n))
+        h = T_s / n
+        c = exact_constants_at(terms, h)
+    else:
+        h = T_s / n
+        c = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e)
+
+
+@jit
+def plant_steps(pp, T_s, n):
+    """Steps :func:`plant_integrate` takes over T_s (s) when asked for n: with the exact integrator at least
+    :func:`exact_substeps`."""
+    if pp.integrator == PLANT_EXACT:
+        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
+    return n
+
+
+@_jit_inline
+def plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e):
+    """:func:`plant_integrate` given its step count n = :func:`plant_steps`, h = T_s/n and, for the exact
+    integrator, ``c = exact_constants(pp, h)``: the tick computes them once per call (pp is constant
+    within one)."""
     if not pwm_on:
         ps.i_d = 0.0
         ps.i_q = 0.0
     exact = pp.integrator == PLANT_EXACT
-    if exact:
-        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
-    h = T_s / n
     t_end = ps.t + T_s
     for k in range(n):
         if exact:
@@ -230,7 +314,7 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
                 theta_e = pp.n_p * ps.theta_m
                 cos_e = np.cos(theta_e)
                 sin_e = np.sin(theta_e)
-            _advance_exact(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e)
+            _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c)
         else:
             _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h)
     two_pi = 2.0 * np.pi
