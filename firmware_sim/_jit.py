@@ -88,7 +88,14 @@ def jit_parallel(fn: _Fn) -> _Fn:
     return _compile(fn, parallel=True, nogil=True)
 
 
-def _compile(fn: _Fn, **extra: bool) -> _Fn:
+def jit_inline(fn: _Fn) -> _Fn:
+    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
+    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
+    on its own, as before)."""
+    return _compile(fn, inline="always")
+
+
+def _compile(fn: _Fn, **extra: bool | str) -> _Fn:
     try:
         return numba.njit(cache=True, **_OPTIONS, **extra)(fn)  # type: ignore[return-value]
     except RuntimeError as exc:  # "cannot cache function ...: no locator available for file ..."

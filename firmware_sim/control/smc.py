@@ -21,17 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_sim._jit import _compile, jit
+from firmware_sim._jit import jit, jit_inline
 from firmware_sim.errors import ConfigError
 
 LN3 = math.log(3.0)
-
-
-def _jit_inline(fn):
-    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
-    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
-    on its own, as before)."""
-    return _compile(fn, inline="always")
 
 
 @jit
@@ -78,7 +71,7 @@ def power_term(x, k, delta, nu, mu, beta1, beta2, b, dual_gain):
     return power_magnitude(a, k, delta, nu, beta1, beta2, b, dual_gain) * np.tanh(mu * x)
 
 
-@_jit_inline
+@jit_inline
 def smc_speed_step(e, sigma_int, feedforward, c1, c2, c4, c5, eps, k, delta, nu, mu, beta1, beta2, b,
                    dual_gain, T_s, gain_to_current, i_max):
     """One speed-loop period of the sliding-mode law.

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_sim._jit import _compile, jit
+from firmware_sim._jit import jit, jit_inline
 from firmware_sim.control.observer import adaptive_log_pole, load_observer_step, pole_gains
 from firmware_sim.control.pi import pi_integrate_back_calculation, pi_output, speed_pi_step
 from firmware_sim.control.smc import smc_speed_step
@@ -51,13 +51,6 @@ from firmware_sim.plant.model import (
     plant_integrate_pre,
     plant_steps,
 )
-
-
-def _jit_inline(fn):
-    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
-    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
-    on its own, as before)."""
-    return _compile(fn, inline="always")
 
 
 @jit
@@ -108,7 +101,7 @@ def torque_current(T_ref, T_max, K_t_hat, i_max):
     return i
 
 
-@_jit_inline
+@jit_inline
 def speed_loop(fp, fs, omega_ref, omega_ref_rate):
     """Run the selected speed controller once; sets fs.i_q_ref (A), fs.speed_int and fs.s.
 
@@ -140,7 +133,7 @@ def speed_loop(fp, fs, omega_ref, omega_ref_rate):
             fp.beta1, fp.beta2, fp.b, fp.dual_gain != 0, fp.T_speed, fp.gain_to_current, fp.i_max)
 
 
-@_jit_inline
+@jit_inline
 def current_loop(fp, fs, v_dc):
     """d/q PI current control (i_d* = 0) with decoupling; sets the limited fs.v_d, fs.v_q (V)."""
     F = type(fp.T_s)
@@ -156,7 +149,7 @@ def current_loop(fp, fs, v_dc):
     fs.v_q = v_q
 
 
-@_jit_inline
+@jit_inline
 def firmware_tick(fp, fs, i_a, i_b, theta_e, omega, v_dc, omega_ref, omega_ref_rate):
     """One firmware tick on sampled inputs (all in the firmware precision).
 

@@ -10,16 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_sim._jit import _compile, jit
+from firmware_sim._jit import jit, jit_inline
 from firmware_sim.control.transforms import limit_magnitude, park, park_cs
 from firmware_sim.mcu.layout import PLANT_EXACT
-
-
-def _jit_inline(fn):
-    """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
-    the whole tick is one function the compiler schedules (the same operations; called directly it is compiled
-    on its own, as before)."""
-    return _compile(fn, inline="always")
 
 
 @jit
@@ -60,7 +53,7 @@ def pmsm_derivatives(i_d, i_q, omega, v_d, v_q, T_L, R_s, L, psi_f, n_p, J, B):
     return did, diq, dw
 
 
-@_jit_inline
+@jit_inline
 def _rhs(t, x_id, x_iq, x_w, x_th, v_alpha, v_beta, pwm_on, pp):
     theta_e = pp.n_p * x_th
     T_L = load_torque(t, theta_e, pp.load_base, pp.sine_amp, pp.sine_freq, pp.sine_t0, pp.cog_order_1,
@@ -99,7 +92,7 @@ def dq_current_step(i_d, i_q, v_d, v_q, w_r, omega, R_s, L, psi_f, n_p, h):
                                -n_p * psi_f / L, 0.5 * h * h)
 
 
-@_jit_inline
+@jit_inline
 def dq_current_step_pre(i_d, i_q, v_d, v_q, w_r, omega, h, a, decay, a2, inv_R, g_im, half_h2):
     """:func:`dq_current_step` with the terms that depend only on the plant and h given: a = R_s/L,
     decay = exp(−a·h), a2 = a·a, inv_R = 1/R_s, g_im = −n_p·ψ_f/L, half_h2 = 0.5·h·h (as computed there).
@@ -198,7 +191,7 @@ def exact_constants_at(terms, h):
     return K_t, a, np.exp(-a * h), a2, inv_R, g_im, 0.5 * h * h
 
 
-@_jit_inline
+@jit_inline
 def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
     """:func:`_advance_exact` given ``c = exact_constants(pp, h)``."""
     K_t, a, decay, a2, inv_R, g_im, half_h2 = c
@@ -227,7 +220,7 @@ def _advance_exact_pre(ps, pp, v_alpha, v_beta, pwm_on, h, cos_e, sin_e, c):
     ps.t = t + h
 
 
-@_jit_inline
+@jit_inline
 def _advance_rk4(ps, pp, v_alpha, v_beta, pwm_on, h):
     """One classical RK4 step of h (s) on (i_d, i_q, ω, θ_m)."""
     t = ps.t
@@ -275,7 +268,7 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
                           exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L), exact_plant_terms(pp))
 
 
-@_jit_inline
+@jit_inline
 def plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e, w_n, terms):
     """:func:`plant_integrate` given the terms that depend only on pp: w_n = :func:`exact_natural_frequency`
     and ``terms = exact_plant_terms(pp)`` (the switching inverter's intervals of one call share them)."""
@@ -298,7 +291,7 @@ def plant_steps(pp, T_s, n):
     return n
 
 
-@_jit_inline
+@jit_inline
 def plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e):
     """:func:`plant_integrate` given its step count n = :func:`plant_steps`, h = T_s/n and, for the exact
     integrator, ``c = exact_constants(pp, h)``: the tick computes them once per call (pp is constant
