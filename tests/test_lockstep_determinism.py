@@ -68,9 +68,15 @@ def _frames_after_first_sync(syncs: int, gap_s: float = GAP_S) -> list[tuple[str
                     return
             raise AssertionError(f"SYNC {seq} not answered")
 
-        time.sleep(0.12)  # the drive announces itself before the first SYNC (wall time, by design)
-        while host.recv(timeout=0.0) is not None:
-            pass
+        # Before the first SYNC the drive announces itself every idle period of wall time (by design), and
+        # each beat advances the Heartbeat's alive counter. Start right after the second beat, so that both
+        # runs enter lockstep with two beats sent (a fixed sleep raced the third on a loaded machine).
+        beats, deadline = 0, time.monotonic() + 5
+        while beats < 2:
+            msg = host.recv(timeout=max(0.0, deadline - time.monotonic()))
+            assert msg is not None, "the drive did not announce itself"
+            d = codec.decode(msg, e2e=False)
+            beats += d is not None and d.name == "Heartbeat"
         host.send(codec.encode("SpeedSetpoint", SpeedRef=50.0, AccelFeedForward=0))
         steps = (Controlword.SHUTDOWN, Controlword.SWITCH_ON, Controlword.ENABLE_OPERATION)
         for seq in range(1, syncs + 1):
