@@ -150,6 +150,22 @@ class Scenario:
     paper: Mapping[str, Mapping[str, float]] = field(default_factory=dict, hash=False)
     paper_notes: str = ""
 
+    @property
+    def profiles(self) -> Profiles:
+        """The speed profile and loads: what the time-profile functions below read."""
+        return Profiles(self.speed, self.load_steps, self.sine_load)
+
+
+@dataclass(frozen=True, slots=True)
+class Profiles:
+    """A scenario's speed profile and loads, all that :func:`speed_reference`, :func:`base_load_torque`,
+    :func:`sine_load_torque` and :func:`load_torque` read (they take it in place of a Scenario). Hashable and
+    small: the key of what is computed from the profiles, which the plants of a sweep share."""
+
+    speed: tuple[SpeedEvent, ...]
+    load_steps: tuple[LoadStep, ...]
+    sine_load: SineLoad | None
+
 
 # ---------------------------------------------------------------------------------------- parsing
 
@@ -507,7 +523,7 @@ def _window_event_time(rd: _Reader, tbl: dict[str, Any], key: str, event: str, t
 
 # ------------------------------------------------------------------------------------ time profiles
 
-def speed_reference(sc: Scenario, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+def speed_reference(sc: Scenario | Profiles, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """Speed reference ω* (rad/s) and its rate dω*/dt (rad/s²) at each time in t (s).
 
     0 before the first event. A step (ramp_s = 0) changes ω* at t_s with rate 0 (no impulse);
@@ -533,7 +549,7 @@ def speed_reference(sc: Scenario, t: np.ndarray | float) -> tuple[np.ndarray, np
     return ref, rate
 
 
-def base_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
+def base_load_torque(sc: Scenario | Profiles, t: np.ndarray | float) -> np.ndarray:
     """Piecewise-constant base load torque (N·m) from the load steps; 0 before the first."""
     t = np.asarray(t, dtype=float)
     if not sc.load_steps:
@@ -543,7 +559,7 @@ def base_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
     return torques[np.searchsorted(starts, t, side="right")]
 
 
-def sine_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
+def sine_load_torque(sc: Scenario | Profiles, t: np.ndarray | float) -> np.ndarray:
     """Sinusoidal load torque (N·m): offset + amplitude·sin(2πf(t − t_s)) for t >= t_s, else 0."""
     t = np.asarray(t, dtype=float)
     out = np.zeros(t.shape)
@@ -554,7 +570,7 @@ def sine_load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
     return out
 
 
-def load_torque(sc: Scenario, t: np.ndarray | float) -> np.ndarray:
+def load_torque(sc: Scenario | Profiles, t: np.ndarray | float) -> np.ndarray:
     """Total position-independent load torque T_L (N·m): base load + sinusoidal load (no cogging)."""
     return base_load_torque(sc, t) + sine_load_torque(sc, t)
 

@@ -23,7 +23,7 @@ from firmware_sim.mcu import layout
 from firmware_sim.mcu.layout import LOG_COLUMNS
 from host.analysis.evaluate import evaluate
 from host.errors import HostError
-from host.scenario import Scenario, base_load_torque, speed_reference
+from host.scenario import MetricWindow, Profiles, Scenario, base_load_torque, speed_reference
 from host.settings import resolve_settings
 
 SERIES_KEYS = ("t", "omega_ref", "omega", "omega_meas", "i_d", "i_q", "i_q_ref", "v_d", "v_q", "T_e", "T_L",
@@ -100,7 +100,7 @@ def build_drive(sc: Scenario, controller: str, cfg: DriveCfg, template: Drive | 
     return drive
 
 
-def scenario_inputs(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def scenario_inputs(sc: Scenario | Profiles, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-tick speed reference (rad/s), its rate (rad/s²) and base load torque (N·m) at times t."""
     ref, rate = speed_reference(sc, t)
     load = base_load_torque(sc, t)
@@ -109,10 +109,10 @@ def scenario_inputs(sc: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return ref, rate, load
 
 
-def window_mask(sc: Scenario, t: np.ndarray) -> np.ndarray:
-    """True for the samples at times t (s) inside any of the scenario's metric windows (what evaluate reads)."""
+def window_mask(windows: Sequence[MetricWindow], t: np.ndarray) -> np.ndarray:
+    """True for the samples at times t (s) inside any of a scenario's metric windows (what evaluate reads)."""
     keep = np.zeros(t.shape, dtype=bool)
-    for w in sc.windows:
+    for w in windows:
         keep |= (t >= w.t_start_s - 1e-9) & (t <= w.t_end_s + 1e-9)
     return keep
 
@@ -171,7 +171,7 @@ def simulate(sc: Scenario, controller: str, overrides: Mapping[str, object] | No
         chunk = {key: log[:, col] for key, col in _COLUMN.items()}
         for sink in sinks:
             sink.add(chunk)
-        sel = slice(None) if keep == "all" else window_mask(sc, chunk["t"])
+        sel = slice(None) if keep == "all" else window_mask(sc.windows, chunk["t"])
         part = {key: np.ascontiguousarray(v[sel]) for key, v in chunk.items()}
         if part["t"].size:
             kept.append(part)

@@ -24,7 +24,7 @@ from host.analysis import metrics as m
 from host.errors import TimeSeriesError
 
 if TYPE_CHECKING:
-    from host.scenario import MetricWindow, Scenario
+    from host.scenario import MetricWindow, Profiles, Scenario
 
 _WINDOW_TOL = 1e-9  # s, so that a sample at exactly t_end_s is in the window despite rounding
 
@@ -85,17 +85,8 @@ class WindowPlan:
     spectral: tuple[MetricWindow, ...]
 
 
-@dataclass(frozen=True)
-class _Profiles:
-    """What host.scenario's speed_reference and base_load_torque read of a scenario."""
-
-    speed: tuple
-    load_steps: tuple
-
-
 @lru_cache(maxsize=256)
-def _plan(speed: tuple, load_steps: tuple, windows: tuple[MetricWindow, ...]) -> WindowPlan:
-    sc = _Profiles(speed, load_steps)
+def _plan(sc: Profiles, windows: tuple[MetricWindow, ...]) -> WindowPlan:
     k = _k()
     rows = np.zeros((len(windows), k.PLAN_WIDTH))
     for r, w in zip(rows, windows, strict=True):
@@ -112,7 +103,7 @@ def _plan(speed: tuple, load_steps: tuple, windows: tuple[MetricWindow, ...]) ->
             # step levels from the scenario: the reference just before the event and the event's target
             # (not the reference at the window end, which a later step may already have changed)
             ref, _ = _scenario.speed_reference(sc, np.array([ev - 1e-9, w.t_end_s]))
-            target = next((e.target_rad_s for e in speed if abs(e.t_s - ev) < 1e-9), float(ref[1]))
+            target = next((e.target_rad_s for e in sc.speed if abs(e.t_s - ev) < 1e-9), float(ref[1]))
             r[k.PLAN_EVENT] = k.EVENT_SPEED_STEP
             r[k.PLAN_Y_INITIAL] = float(ref[0])
             r[k.PLAN_Y_FINAL] = float(target)
@@ -131,9 +122,9 @@ def _plan(speed: tuple, load_steps: tuple, windows: tuple[MetricWindow, ...]) ->
 
 
 def window_plan(sc: Scenario) -> WindowPlan:
-    """The :class:`WindowPlan` of sc's windows; cached per speed profile, load steps and windows (so the
-    plants of a sweep share one)."""
-    return _plan(sc.speed, sc.load_steps, sc.windows)
+    """The :class:`WindowPlan` of sc's windows; cached per profiles (speed, loads) and windows, so the plants
+    of a sweep share one."""
+    return _plan(sc.profiles, sc.windows)
 
 
 def _k():

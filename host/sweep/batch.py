@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from firmware_sim.errors import DriveError
 from firmware_sim.mcu.batch import BatchLog, run_drives
 from host.analysis.evaluate import batch_metric_values, batch_metrics_from, signals_needed
 from host.errors import HostError
-from host.scenario import Scenario
+from host.scenario import MetricWindow, Profiles, Scenario
 from host.simulate import build_drive, drive_cfg_for, scenario_inputs, segments, window_mask
 
 Item = tuple[Scenario, str, Mapping[str, object]]
@@ -70,21 +71,33 @@ class _Group:
     members: list[_Member] = field(default_factory=list)
     tables: list[np.ndarray] = field(default_factory=list)
     which: list[int] = field(default_factory=list)
-    table_of: dict[tuple, int] = field(default_factory=dict)
+    table_of: dict[Profiles, int] = field(default_factory=dict)
     live: np.ndarray | None = None
     """After Batch.run: which members ran to the end (set up, not diverged)."""
     computed: np.ndarray | None = None
     """After Batch.run: their metric values (host.analysis.evaluate.batch_metric_values)."""
 
 
-def _kept_ticks(sc: Scenario, n: int, T_s: float) -> np.ndarray:
+@lru_cache(maxsize=32)
+def _kept_ticks(windows: tuple[MetricWindow, ...], n: int, T_s: float) -> np.ndarray:
     """Ticks whose samples evaluate may read: inside a metric window, widened by one tick each side (a
-    superset of every window's own selection, whatever the rounding of t at a window's edge)."""
-    inside = window_mask(sc, np.arange(n) * T_s)
+    superset of every window's own selection, whatever the rounding of t at a window's edge). Read-only,
+    cached: a sweep's batches share it."""
+    inside = window_mask(windows, np.arange(n) * T_s)
     keep = inside.copy()
     keep[1:] |= inside[:-1]
     keep[:-1] |= inside[1:]
+    keep.setflags(write=False)
     return keep
+
+
+@lru_cache(maxsize=32)
+def _input_table(profiles: Profiles, n: int, T_s: float) -> np.ndarray:
+    """(n, 3) per-tick inputs of the profiles (layout.INPUT_COLUMNS, ``scenario_inputs`` at ticks 0..n-1).
+    Read-only, cached: a sweep's batches share one table per profile."""
+    table = np.stack(scenario_inputs(profiles, np.arange(n) * T_s), axis=1)
+    table.setflags(write=False)
+    return table
 
 
 class Batch:
@@ -134,14 +147,14 @@ class Batch:
                 self._results[idx] = BatchRun(None, 0, str(exc))
                 drive = None
             group.members.append(_Member(idx, sc, drive, plan))
-            inputs_key = (sc.speed, sc.load_steps, sc.sine_load)
-            if inputs_key not in group.table_of:
-                group.table_of[inputs_key] = len(group.tables)
-                group.tables.append(np.stack(scenario_inputs(sc, np.arange(group.n) * group.T_s), axis=1))
-            group.which.append(group.table_of[inputs_key])
+            profiles = sc.profiles
+            if profiles not in group.table_of:
+                group.table_of[profiles] = len(group.tables)
+                group.tables.append(_input_table(profiles, group.n, group.T_s))
+            group.which.append(group.table_of[profiles])
         self._logs = {}
         for g in self._groups:
-            keep = _kept_ticks(g.members[0].sc, g.n, g.T_s)
+            keep = _kept_ticks(g.members[0].sc.windows, g.n, g.T_s)
             log = BatchLog(len(g.members), g.n, ("t", *g.signals), keep)
             for i, mem in enumerate(g.members):
                 if mem.drive is None:
