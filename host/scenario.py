@@ -152,7 +152,8 @@ class Scenario:
 
     @property
     def profiles(self) -> Profiles:
-        """The speed profile and loads (:class:`Profiles`): all that the time-profile functions of host.scenario read."""
+        """The speed profile and loads (:class:`Profiles`): all that the time-profile functions of
+        host.scenario read."""
         return Profiles(self.speed, self.load_steps, self.sine_load)
 
 
