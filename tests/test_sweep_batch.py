@@ -169,3 +169,20 @@ def test_mixed_batch_each_run_is_its_own_simulate_and_bad_settings_are_errors():
         assert dict(res[k].metrics) == dict(simulate(sc, controller, overrides).metrics), k
     for k in (2, 4):  # the same bad setting twice: the cached error is reported for both
         assert res[k].metrics is None and "adc_bits" in res[k].error and not res[k].diverged
+
+
+def test_setup_cache_reuses_templates_across_batches_and_stays_bounded():
+    from host.sweep.batch import Batch, SetupCache
+
+    case2 = load_scenario(ROOT / "scenarios" / "case2_step.toml")
+    case2 = replace(case2, duration_s=0.1, windows=(replace(case2.windows[0], t_end_s=0.1),))
+    cache = SetupCache(limit=2)
+    first = Batch([(case2, "ptsmc", {}), (case2, "ptsmc", {"adc_bits": -1})], cache).run().results()
+    ((key, template),) = cache.templates.items()  # the bad setting made no template
+    again = Batch([(case2, "ptsmc", {}), (case2, "ptsmc", {"adc_bits": -1})], cache).run().results()
+    assert cache.templates[key] is template  # made once, reused
+    assert again[0] == first[0] and dict(first[0].metrics) == dict(simulate(case2, "ptsmc").metrics)
+    assert again[1].metrics is None and "adc_bits" in again[1].error  # the kept error, raised again
+    for bits in (10, 11, 13):
+        Batch([(case2, "ptsmc", {"adc_bits": bits})], cache)
+    assert len(cache.cfgs) == 2 and len(cache.templates) == 2  # the least recently used went

@@ -11,6 +11,7 @@ from pathlib import Path
 from firmware_sim.config import CONTROLLER_NAMES
 from host.errors import HostError
 from host.sweep import run_sweep
+from host.sweep.engine import DEFAULT_BATCH_SIZE
 from host.sweep.results import parse_spec
 from host.sweep.space import DISTRIBUTIONS, KEYS, Space
 
@@ -42,7 +43,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/sweep/<scenario>)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help=f"threads the batch kernel runs a batch's drives on (default 1; {os.cpu_count()} cores here)")
-    p.add_argument("--batch-size", type=int, default=8, metavar="N", help="runs per task (default 8)")
+    p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="N",
+                   help=f"runs per task (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler (e.g. tcp://127.0.0.1:8786); needs the [sweep] extra")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")

@@ -15,7 +15,7 @@ from typing import Any
 
 from host.errors import HostError
 from host.scenario import load_scenario
-from host.sweep.engine import run_dask, run_local
+from host.sweep.engine import DEFAULT_BATCH_SIZE, run_dask, run_local
 from host.sweep.results import (
     RowWriter,
     Spec,
@@ -80,7 +80,7 @@ def sweep_spec_from_dir(directory: Path) -> SweepSpec:
 
 
 def run_sweep(scenario_path: Path, controllers: Sequence[str], space: Space, out: Path, *,
-              spec_limits: dict[str, float] | None = None, jobs: int = 1, batch_size: int = 8,
+              spec_limits: dict[str, float] | None = None, jobs: int = 1, batch_size: int = DEFAULT_BATCH_SIZE,
               scheduler: str | None = None, progress: bool = True, figures: bool = True,
               command: str = "") -> SweepOutcome:
     """Run the sweep, write its folder, return the outcome. Runs that fault or diverge are rows too."""

@@ -22,6 +22,7 @@ others (host.sweep.engine.run_local).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -100,23 +101,52 @@ def _input_table(profiles: Profiles, n: int, T_s: float) -> np.ndarray:
     return table
 
 
+@dataclass
+class SetupCache:
+    """Drive settings and template drives made for batches, for the batches that follow to reuse (a caller
+    running many batches of one sweep keeps one: host.sweep.engine.run_local). Each (scenario settings,
+    overrides) gets its DriveCfg once, each (controller, DriveCfg) its template ``Drive`` once (~0.5 ms
+    together); templates are only copied, never run. Holds at most ``limit`` of each (least recently used
+    go first), so a sweep that varies a drive setting per run does not grow it without bound."""
+
+    limit: int = 64
+    cfgs: OrderedDict[tuple, DriveCfg | HostError | DriveError] = field(default_factory=OrderedDict)
+    templates: OrderedDict[tuple[str, DriveCfg], Drive | DriveError] = field(default_factory=OrderedDict)
+
+    def get(self, cache: OrderedDict, key: tuple, make):
+        """cache[key], made once by make(); an error of make() is kept and raised again for the same key."""
+        if key in cache:
+            cache.move_to_end(key)
+        else:
+            try:
+                cache[key] = make()
+            except (HostError, DriveError) as exc:
+                cache[key] = exc
+            if len(cache) > self.limit:
+                cache.popitem(last=False)
+        value = cache[key]
+        if isinstance(value, HostError | DriveError):
+            raise value
+        return value
+
+
 class Batch:
     """Runs of ``items`` set up for the batch kernel. ``Batch(items).run().results()`` is
-    ``[simulate(*item).metrics ...]`` as :class:`BatchRun` (never raising for one run's error)."""
+    ``[simulate(*item).metrics ...]`` as :class:`BatchRun` (never raising for one run's error).
+    ``cache``: settings and template drives shared with earlier batches (a new one if None)."""
 
-    def __init__(self, items: Sequence[Item]) -> None:
+    def __init__(self, items: Sequence[Item], cache: SetupCache | None = None) -> None:
         self.items = list(items)
         self._results: list[BatchRun | None] = [None] * len(self.items)
-        cfgs: dict[tuple, DriveCfg | HostError | DriveError] = {}
-        templates: dict[tuple[str, DriveCfg], Drive | DriveError] = {}
+        cache = SetupCache() if cache is None else cache
         groups: dict[tuple, _Group] = {}
         pending: list[tuple[_Group, int, str, DriveCfg, Drive, list]] = []
         for idx, (sc, controller, overrides) in enumerate(self.items):
             try:
-                cfg = _cached(cfgs, (sc.drive, tuple(sorted(overrides.items()))),
-                              lambda sc=sc, o=overrides: drive_cfg_for(sc, o))
-                template = _cached(templates, (controller, cfg),
-                                   lambda cfg=cfg, c=controller: Drive(cfg=cfg, controller=c))
+                cfg = cache.get(cache.cfgs, (sc.drive, tuple(sorted(overrides.items()))),
+                                lambda sc=sc, o=overrides: drive_cfg_for(sc, o))
+                template = cache.get(cache.templates, (controller, cfg),
+                                     lambda cfg=cfg, c=controller: Drive(cfg=cfg, controller=c))
             except (HostError, DriveError) as exc:
                 self._results[idx] = BatchRun(None, 0, str(exc))
                 continue
@@ -196,19 +226,6 @@ class Batch:
         self._records.clear()
         self._logs.clear()
         return [r if r is not None else BatchRun(None, 0, "not run") for r in self._results]
-
-
-def _cached(cache: dict, key: tuple, make):
-    """cache[key], made once by make(); an error of make() is cached and raised again for the same key."""
-    if key not in cache:
-        try:
-            cache[key] = make()
-        except (HostError, DriveError) as exc:
-            cache[key] = exc
-    value = cache[key]
-    if isinstance(value, HostError | DriveError):
-        raise value
-    return value
 
 
 def simulate_batch(items: Sequence[Item]) -> list[BatchRun]:

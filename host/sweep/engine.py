@@ -17,6 +17,9 @@ from typing import Any
 from host.errors import HostError
 from host.sweep.run import RowsBatch, SweepSpec, run_rows
 
+DEFAULT_BATCH_SIZE = 16
+"""Runs per batch (task) unless told: 8 per thread on 2 cores, enough to spread the per-batch set-up."""
+
 Rows = list[dict[str, Any]]
 OnBatch = Callable[[Rows], None]
 
@@ -29,7 +32,7 @@ def batches(n_rows: int, batch_size: int) -> Iterator[range]:
         yield range(start, min(n_rows, start + batch_size))
 
 
-def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = 8) -> None:
+def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
     """Run every row in this process, batch after batch; each batch's drives run in parallel on ``jobs``
     numba threads (the batch kernel's prange).
 
@@ -45,12 +48,15 @@ def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int
     if jobs > numba.config.NUMBA_NUM_THREADS:
         raise HostError(f"--jobs {jobs}: at most {numba.config.NUMBA_NUM_THREADS} threads here "
                         "(NUMBA_NUM_THREADS)")
+    from host.sweep.batch import SetupCache
+
+    cache = SetupCache()  # settings and template drives, made once for the whole sweep
     # numba's thread count is per calling thread: the worker that launches the kernels sets its own
     with ThreadPoolExecutor(1, thread_name_prefix="sweep-kernel", initializer=numba.set_num_threads,
                             initargs=(jobs,)) as pool:
         running: Future[RowsBatch] | None = None
         for b in batches(spec.n_rows, batch_size):
-            nxt = RowsBatch(spec, b)  # overlaps the running batch's ticks
+            nxt = RowsBatch(spec, b, cache)  # overlaps the running batch's ticks
             if running is not None:
                 done = running.result()
                 running = pool.submit(nxt.run)
@@ -61,7 +67,7 @@ def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int
             on_batch(running.result().rows())
 
 
-def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = 8) -> None:
+def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
     """Send the batches to the Dask scheduler at ``scheduler`` (e.g. tcp://host:8786) and collect them.
 
     At most 4 × (the cluster's worker threads) batches are submitted ahead of the results.

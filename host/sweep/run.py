@@ -12,13 +12,16 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from firmware_sim.core.faults import FAULT_NAMES
 from host.analysis.metrics import METRIC_KEYS
 from host.errors import HostError
 from host.scenario import Noise, ParamShift, Scenario, load_scenario
 from host.sweep.space import PLANT_KEYS, Space, validate_inputs
+
+if TYPE_CHECKING:
+    from host.sweep.batch import SetupCache
 
 DRIVE_KEYS: tuple[str, ...] = ("encoder_counts", "adc_bits", "current_limit_a", "speed_loop_divider")
 """Keys that are DriveCfg settings of the same name."""
@@ -122,14 +125,15 @@ def _fault_name(code: int) -> str:
 
 class RowsBatch:
     """Rows of one batch of a sweep in three steps: set up (here, Python), :meth:`run` (the compiled
-    batch call, host.sweep.batch; the GIL is released while ticks run) and :meth:`rows` (metrics, Python).
+    batch calls, host.sweep.batch: ticks, then metrics; the GIL is released meanwhile) and :meth:`rows` (a
+    dict per run, Python).
 
     ``run_rows`` does the three in a row; ``host.sweep.engine.run_local`` overlaps one batch's :meth:`run`
-    with the set-up and :meth:`rows` of its neighbours. Never raises for a run that faults, diverges or has
-    bad inputs.
+    with the set-up and :meth:`rows` of its neighbours, and passes every batch the same ``cache``
+    (:class:`host.sweep.batch.SetupCache`). Never raises for a run that faults, diverges or has bad inputs.
     """
 
-    def __init__(self, spec: SweepSpec, rows: Sequence[int]) -> None:
+    def __init__(self, spec: SweepSpec, rows: Sequence[int], cache: SetupCache | None = None) -> None:
         from host.sweep.batch import Batch
 
         self._out: list[dict[str, Any]] = []
@@ -145,7 +149,7 @@ class RowsBatch:
             else:
                 self._todo.append(row)
                 items.append((sc, controller, overrides))
-        self._batch = Batch(items)
+        self._batch = Batch(items, cache)
 
     def run(self) -> RowsBatch:
         """Run the batch's drives (compiled)."""
