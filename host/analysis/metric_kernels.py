@@ -266,17 +266,12 @@ def recovery_time(t, y, a, b, omega_ref, band_pct, t_event):
 
 @jit
 def abs_peak(x, a, b):
-    """max |x| over [a, b) (NaN if empty)."""
+    """max |x| over [a, b) (NaN if empty or any sample is NaN): the larger magnitude of the extremes."""
     if b <= a:
         return np.nan
-    m = -np.inf
-    for i in range(a, b):
-        v = abs(x[i])
-        if v != v:
-            return np.nan
-        if v > m:
-            m = v
-    return m
+    hi = abs(nan_max(x, a, b))
+    lo = abs(nan_min(x, a, b))
+    return hi if hi >= lo or hi != hi else lo
 
 
 @jit
