@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,7 +25,10 @@ from vcan_support import (
     IN_VM,
     PMSM_DRIVE,
     PMSM_HOST,
+    PYTHON,
+    REPO,
     SESSION_T0,
+    START_TIMEOUT_S,
     TIMINGS,
     DrivePool,
     Lanes,
@@ -109,14 +113,37 @@ def proc_registry() -> Iterator[ProcRegistry]:
         reg.stop_all()
 
 
+WARM_UP = ("from firmware_sim.drive import Drive; from host.scenario import load_scenario; "
+           "from host.simulate import simulate; d = Drive(); d.run(0); d.enable(); d.run(10, 1.0); "
+           "simulate(load_scenario('scenarios/case2_step.toml'), 'ptasmsc-v2')")
+"""Loads, or compiles into numba's cache, the kernels the suite's processes run: the node's tick (a 1 ms
+slice), simulate's logged tick and the metric kernels that ``pmsm-host run`` evaluates with."""
+
+
+def warm_numba_cache() -> float:
+    """Run :data:`WARM_UP` in one process, alone; its wall seconds.
+
+    On a cold cache (a new version of the sources) every drive and host of the suite would otherwise
+    compile the same kernels side by side, about a minute each in the VM: the realtime drive at nice -10,
+    started while the vcan host brings its lockstep drive up, then starves that host past the drive's 1 s
+    stall window (CommandTimeout at t = 0). Warm, this takes the seconds of an import.
+    """
+    t0 = time.monotonic()
+    subprocess.run([str(PYTHON), "-c", WARM_UP], cwd=REPO, check=True, timeout=2 * START_TIMEOUT_S,
+                   capture_output=True)
+    return time.monotonic() - t0
+
+
 @pytest.fixture(scope="session")
 def drive_pool(lanes: Lanes, proc_registry: ProcRegistry, vcan_workdir: Path) -> Iterator[DrivePool]:
-    """Drives for the integration tests; all that can start now do, so their imports overlap."""
+    """Drives for the integration tests; all that can start now do, so their imports overlap (after one
+    process has put the compiled kernels in numba's cache)."""
     for tool in ("candump", "cansend", "canplayer"):
         if shutil.which(tool) is None:
             pytest.skip(f"can-utils' {tool} is not installed")
     if not PMSM_DRIVE.exists() or not PMSM_HOST.exists():
         pytest.skip(f"{PMSM_DRIVE} / {PMSM_HOST} not installed (make: pip install -e .)")
+    record("numba cache warm-up (one process, before the drives)", warm_numba_cache())
     pool = DrivePool(lanes, proc_registry, vcan_workdir)
     try:
         yield pool
