@@ -66,10 +66,6 @@ def _clean(value: float | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-_SPECTRAL_KEYS = ("phase_lag_deg", "iq_thd_pct")
-"""Metrics computed here with numpy (least-squares / FFT); the others by the compiled window plan."""
-
-
 @dataclass(frozen=True)
 class WindowPlan:
     """What :func:`evaluate` computes for a scenario's windows, prepared once.
@@ -116,8 +112,8 @@ def _plan(sc: Profiles, windows: tuple[MetricWindow, ...]) -> WindowPlan:
             r[k.PLAN_RECOVERY_BAND] = w.recovery_band_pct
     rows.setflags(write=False)
     asked = {key for w in windows for key in w.metrics}
-    compiled = tuple((i, key) for i, key in enumerate(m.METRIC_KEYS) if key in asked and key not in _SPECTRAL_KEYS)
-    spectral = tuple(w for w in windows if any(key in w.metrics for key in _SPECTRAL_KEYS))
+    compiled = tuple((i, key) for i, key in enumerate(m.METRIC_KEYS) if key in asked and key not in m.SPECTRAL_KEYS)
+    spectral = tuple(w for w in windows if any(key in w.metrics for key in m.SPECTRAL_KEYS))
     return WindowPlan(rows, compiled, spectral)
 
 
@@ -135,7 +131,7 @@ def _k():
 
 def _spectral(sc: Scenario, w: MetricWindow, s: Mapping[str, np.ndarray]) -> dict[str, float | None]:
     """Phase lag and THD of a sine-load window (None where the window has < 2 samples or no such load)."""
-    asked = [key for key in _SPECTRAL_KEYS if key in w.metrics]
+    asked = [key for key in m.SPECTRAL_KEYS if key in w.metrics]
     t_all = s["t"]
     sel = slice(int(np.searchsorted(t_all, w.t_start_s - _WINDOW_TOL, side="left")),
                 int(np.searchsorted(t_all, w.t_end_s + _WINDOW_TOL, side="right")))

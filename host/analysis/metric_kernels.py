@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from firmware_sim._jit import jit, jit_parallel
-from host.analysis.metrics import METRIC_KEYS
+from host.analysis.metrics import METRIC_KEYS, SPECTRAL_KEYS
 
 PW_BLOCK = 128
 """numpy's PW_BLOCKSIZE: below it a sum is 8 interleaved partial sums, above it split in halves."""
@@ -54,11 +54,9 @@ IQ_RIPPLE = METRIC_KEYS.index("iq_ripple_pp_a")
 SPEED_RIPPLE = METRIC_KEYS.index("speed_ripple_pp_rad_s")
 TRACKING_STD = METRIC_KEYS.index("tracking_std_rad_s")
 IAE = METRIC_KEYS.index("iae")
-PHASE_LAG = METRIC_KEYS.index("phase_lag_deg")
-IQ_THD = METRIC_KEYS.index("iq_thd_pct")
 TORQUE_RIPPLE = METRIC_KEYS.index("torque_ripple_pct")
-SPECTRAL = (PHASE_LAG, IQ_THD)
-"""Metrics left to numpy (least-squares / FFT over whole periods): host.analysis.evaluate computes them."""
+SPECTRAL = tuple(METRIC_KEYS.index(key) for key in SPECTRAL_KEYS)
+"""Positions of the metrics left to numpy (metrics.SPECTRAL_KEYS): host.analysis.evaluate computes them."""
 
 
 @jit

@@ -33,6 +33,10 @@ METRIC_KEYS: tuple[str, ...] = (
 )
 """Every metric key a scenario window may ask for, in report order."""
 
+SPECTRAL_KEYS: tuple[str, ...] = ("phase_lag_deg", "iq_thd_pct")
+"""The metrics computed with numpy (least-squares / FFT over whole periods); the others are compiled loops
+(host.analysis.metric_kernels)."""
+
 THD_MAX_ORDER = 100
 """Highest harmonic of the load frequency that :func:`iq_thd_pct` counts by default."""
 
