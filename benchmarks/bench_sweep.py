@@ -44,7 +44,7 @@ def _single_drive_rtf() -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--jobs", type=int, default=2, help="numba threads of the batch kernel")
+    ap.add_argument("--jobs", type=int, default=2, help="lanes of the sweep (threads that each run whole batches)")
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-single", action="store_true", help="skip the single-drive bench (step 1)")

@@ -88,6 +88,14 @@ def jit_parallel(fn: _Fn) -> _Fn:
     return _compile(fn, parallel=True, nogil=True)
 
 
+def jit_nogil(fn: _Fn) -> _Fn:
+    """:func:`jit` plus ``nogil``, run by the calling thread alone: the one-thread twin of a
+    :func:`jit_parallel` kernel, for callers that run several of them side by side on their own threads
+    (host.sweep.engine). Twins are separate functions (numba's cache keys a kernel by its function, not
+    its options), both calling the same inlined body."""
+    return _compile(fn, nogil=True)
+
+
 def jit_inline(fn: _Fn) -> _Fn:
     """:func:`jit`, inlined into its compiled callers by numba (``inline="always"``): the tick's hot kernels, so
     the whole tick is one function the compiler schedules (the same operations; called directly it is compiled

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from host.analysis import metric_kernels as k
-from host.analysis.evaluate import evaluate, evaluate_batch, signals_needed, window_plan
+from host.analysis.evaluate import batch_metric_values, evaluate, evaluate_batch, signals_needed, window_plan
 from host.scenario import load_scenario
 from host.simulate import simulate
 
@@ -84,6 +84,9 @@ def test_evaluate_batch_equals_evaluate_per_run(name: str) -> None:
     live[0] = False
     got = evaluate_batch([sc] * len(runs), values, columns, live)
     assert got[0] is None
+    on_threads = batch_metric_values([sc] * len(runs), values, columns, live)
+    alone = batch_metric_values([sc] * len(runs), values, columns, live, in_parallel=False)
+    assert np.isnan(alone[0]).all() and np.array_equal(on_threads, alone, equal_nan=True)
     for r, metrics in zip(runs[1:], got[1:], strict=True):
         assert metrics == evaluate(sc, r.series) == r.metrics
         assert any(v is not None for v in metrics.values())

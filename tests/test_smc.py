@@ -11,7 +11,10 @@ from firmware_sim.control.smc import (
     SmcPars,
     paper_table_gains,
     power_term,
+    TANH_IS_ONE_F32,
+    TANH_IS_ONE_F64,
     predefined_time_gains,
+    saturating_tanh,
     smc_speed_step,
     switching_exponent,
 )
@@ -149,3 +152,45 @@ def test_law_stays_float32():
             ret = sig.return_type
             types = ret.types if hasattr(ret, "types") else (ret,)
             assert all(t == numba.float32 for t in types), f"{kernel.__name__}: {sig}"
+
+
+@numba.njit
+def _tanh_mismatches(x):
+    """Indices where saturating_tanh differs from the libm's tanh (compiled np.tanh), bit for bit."""
+    bad = []
+    for i in range(x.shape[0]):
+        a = saturating_tanh(x[i])
+        b = np.tanh(x[i])
+        if a != b or np.signbit(a) != np.signbit(b):
+            bad.append(i)
+    return bad
+
+
+@numba.njit
+def _libm_tanh(x):
+    return np.tanh(x)
+
+
+def _floats32(lo, hi):
+    """Every float32 in [lo, hi)."""
+    bits = np.arange(np.float32(lo).view(np.int32), np.float32(hi).view(np.int32), dtype=np.int32)
+    return bits.view(np.float32)
+
+
+def test_saturating_tanh_is_the_libm_tanh_bit_for_bit():
+    # every float32 of both signs from below the saturation point to beyond glibc's own cut (22), where
+    # the shortcut takes over; one gap would be a different firmware
+    x = _floats32(8.5, 32.0)
+    assert x.size > 16_000_000
+    for signed in (x, -x):
+        assert _tanh_mismatches(signed) == []
+    assert saturating_tanh(np.float32(TANH_IS_ONE_F32)) == np.float32(1.0)
+    assert saturating_tanh(np.float32(-TANH_IS_ONE_F32)) == np.float32(-1.0)
+    # the bounds are tight: a little below them the libm's tanh is not 1
+    assert _libm_tanh(np.float32(9.0)) < np.float32(1.0) and _libm_tanh(19.0) < 1.0
+    rng = np.random.default_rng(3)
+    wide = np.concatenate([rng.uniform(-40, 40, 200_000), rng.uniform(18.5, 20.0, 200_000),
+                           [0.0, -0.0, np.inf, -np.inf, TANH_IS_ONE_F64, 19.06]])
+    assert _tanh_mismatches(wide.astype(np.float32)) == [] and _tanh_mismatches(wide) == []
+    assert saturating_tanh(TANH_IS_ONE_F64) == 1.0
+    assert math.isnan(saturating_tanh(np.float32(np.nan))) and math.isnan(saturating_tanh(np.nan))

@@ -220,8 +220,8 @@ def test_a_diverging_run_is_recorded_and_the_sweep_goes_on(short, tmp_path, monk
     real = batch.run_drives
     calls = []
 
-    def diverging(records, tables, which, a, b, log):
-        real(records, tables, which, a, b, log)
+    def diverging(records, tables, which, a, b, log, in_parallel=True):
+        real(records, tables, which, a, b, log, in_parallel)
         calls.append(len(log.done))
         if len(calls) == 1 and len(log.done) > 1:
             log.done[1] = 3

@@ -70,7 +70,8 @@ def test_segments_cut_at_shifts_and_chunks():
     assert CHUNK_S == 1.0
 
 
-def test_batch_log_keeps_only_the_asked_samples_bit_for_bit():
+@pytest.mark.parametrize("in_parallel", [True, False], ids=["numba-threads", "calling-thread"])
+def test_batch_log_keeps_only_the_asked_samples_bit_for_bit(in_parallel):
     d = _drive()
     n = 3 * CHUNK_TICKS + 17  # several chunks of the kernel and a partial one
     ref = d.copy().run(n, 120.0, 0.0, 0.5, log=True)
@@ -83,8 +84,8 @@ def test_batch_log_keeps_only_the_asked_samples_bit_for_bit():
     keep = np.zeros(n, dtype=bool)
     keep[100:400] = keep[n - 5:] = True
     log = BatchLog(2, n, ("t", "omega", "i_q"), keep)
-    run_drives(records, tables, np.array([0, 1]), 0, 300, log)  # in two calls, as between plant shifts
-    run_drives(records, tables, np.array([0, 1]), 300, n, log)
+    run_drives(records, tables, np.array([0, 1]), 0, 300, log, in_parallel)  # in two calls, as between shifts
+    run_drives(records, tables, np.array([0, 1]), 300, n, log, in_parallel)
     assert log.values.shape == (2, 3, 305) and list(log.done) == [n, n]
     got = log.series(0)
     for name in ("t", "omega", "i_q"):
@@ -132,27 +133,30 @@ def test_signals_needed_are_enough_for_evaluate():
     assert evaluate(sc, only) == dict(res.metrics)
 
 
-def test_run_local_runs_kernels_on_a_worker_and_keeps_batch_order(monkeypatch, tmp_path):
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_run_local_runs_batches_on_its_lanes_and_keeps_batch_order(monkeypatch, tmp_path, jobs):
     import host.sweep.batch as batch
     from host.sweep.engine import run_local
     from host.sweep.run import SweepSpec, run_rows
     from host.sweep.space import Space
 
-    threads: list[str] = []
+    threads: list[tuple[str, bool]] = []
     real = batch.run_drives
 
     def spy(*args):
-        threads.append(threading.current_thread().name)
+        threads.append((threading.current_thread().name, args[-1]))
         real(*args)
 
     monkeypatch.setattr(batch, "run_drives", spy)
     spec = SweepSpec(str(ROOT / "scenarios" / "case2_step.toml"), ("ptsmc",),
                      Space.from_options(["J=uniform:0.5:1.5"], [], 5, 4))
     got: list[list[int]] = []
-    run_local(spec, lambda rows: got.append([r["run"] for r in rows]), jobs=1, batch_size=2)
+    rows: list[dict] = []
+    run_local(spec, lambda b: (got.append([r["run"] for r in b]), rows.extend(b)), jobs=jobs, batch_size=2)
     assert got == [[0, 1], [2, 3], [4]]
-    assert threads and all(name.startswith("sweep-kernel") for name in threads)
-    assert run_rows(spec, [2, 3]) == run_rows(spec, [2, 3])
+    # every batch on a lane of its own, each lane running its drives alone (not over numba's threads)
+    assert len(threads) == 3 and all(name.startswith("sweep-kernel") and not par for name, par in threads)
+    assert rows == run_rows(spec, range(5))  # one batch of all five on numba's threads: the same rows
 
 
 def test_mixed_batch_each_run_is_its_own_simulate_and_bad_settings_are_errors():

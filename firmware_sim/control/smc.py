@@ -25,6 +25,29 @@ from firmware_sim._jit import jit, jit_inline
 from firmware_sim.errors import ConfigError
 
 LN3 = math.log(3.0)
+TANH_IS_ONE_F32 = 9.02
+"""|x| from which tanh(x) rounded to float32 is ±1: 1 − tanh x = 2/(e^{2x} + 1) < 2^−25, half the spacing of
+float32 below 1, for x > ln(2^26 − 1)/2 = 9.0109 (a margin of 0.009 kept)."""
+TANH_IS_ONE_F64 = 19.07
+"""The same for float64: 2/(e^{2x} + 1) < 2^−54 for x > ln(2^55 − 1)/2 = 19.0617."""
+
+
+@jit_inline
+def saturating_tanh(x):
+    """tanh(x), returning ±1 without the libm call where tanh x rounds to ±1 in x's precision.
+
+    The law's tanh(μx) and σ's tanh(ν·) sit at ±1 for most of a run (μ = 50/(rad/s): any error above
+    0.18 rad/s); the correctly rounded value there is exactly ±1, which is also what glibc's tanhf/tanh
+    return, so the result does not change, only the ~40 cycles of the call are saved.
+    """
+    F = type(x)
+    is_f32 = F(1.0) + F(2.0 ** -30) == F(1.0)  # a constant of the type: 2^-30 vanishes beside 1 in float32
+    one_from = F(TANH_IS_ONE_F32) if is_f32 else F(TANH_IS_ONE_F64)
+    if x >= one_from:
+        return F(1.0)
+    if x <= -one_from:
+        return F(-1.0)
+    return np.tanh(x)
 
 
 @jit
@@ -33,7 +56,7 @@ def switching_exponent(a, k, delta, nu):
     F = type(a)
     y = a - F(1.0)
     if nu > F(0.0):
-        sigma = np.tanh(nu * y)
+        sigma = saturating_tanh(nu * y)
     elif y > F(0.0):
         sigma = F(1.0)
     elif y < F(0.0):
@@ -68,7 +91,7 @@ def power_term(x, k, delta, nu, mu, beta1, beta2, b, dual_gain):
     a = abs(x)
     if a == F(0.0):
         return F(0.0)
-    return power_magnitude(a, k, delta, nu, beta1, beta2, b, dual_gain) * np.tanh(mu * x)
+    return power_magnitude(a, k, delta, nu, beta1, beta2, b, dual_gain) * saturating_tanh(mu * x)
 
 
 @jit_inline
@@ -84,7 +107,7 @@ def smc_speed_step(e, sigma_int, feedforward, c1, c2, c4, c5, eps, k, delta, nu,
     F = type(e)
     reach_e = c1 * e + c2 * power_term(e, k, delta, nu, mu, beta1, beta2, b, dual_gain)
     s = e + sigma_int
-    tanh_s = np.tanh(mu * s)  # shared by P(s) and the ε term
+    tanh_s = saturating_tanh(mu * s)  # shared by P(s) and the ε term
     a_s = abs(s)
     p_s = power_magnitude(a_s, k, delta, nu, beta1, beta2, b, dual_gain) * tanh_s if a_s > F(0.0) else F(0.0)
     u = feedforward + reach_e + c4 * s + c5 * p_s + eps * tanh_s

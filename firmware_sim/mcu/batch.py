@@ -42,7 +42,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 import numba
 import numpy as np
 
-from firmware_sim._jit import jit_parallel
+from firmware_sim._jit import jit_inline, jit_nogil, jit_parallel
 from firmware_sim.mcu.layout import LOG_COLUMNS
 from firmware_sim.mcu.tick import run_ticks
 
@@ -52,9 +52,31 @@ CHUNK_TICKS = 256
 _N_LOG = len(LOG_COLUMNS)
 
 
+@jit_inline
+def advance_drive(i, a, b, records, tables, which, dest, columns, out, done, scratch):
+    """Advance drive i of ``records`` from tick a to tick b if it is live (see :func:`run_batch`), logging
+    through ``scratch`` (CHUNK_TICKS × len(LOG_COLUMNS) float64)."""
+    if done[i] != a:
+        return
+    table = tables[which[i]]
+    j = a
+    while j < b:
+        m = min(CHUNK_TICKS, b - j)
+        got = run_ticks(m, records[i:i + 1], 0.0, 0.0, 0.0, table[j:j + m], scratch[:m])
+        for r in range(got):
+            k = dest[j + r]
+            if k >= 0:
+                for c in range(columns.shape[0]):
+                    out[i, c, k] = scratch[r, columns[c]]
+        j += got
+        if got < m:
+            break
+    done[i] = j
+
+
 @jit_parallel
 def run_batch(a, b, records, tables, which, dest, columns, out, done):
-    """Advance every live drive of ``records`` (shape (B,)) from tick a to tick b.
+    """Advance every live drive of ``records`` (shape (B,)) from tick a to tick b, in parallel over drives.
 
     A drive is live if ``done[i] == a`` (it ran every tick before a); afterwards ``done[i]`` is the ticks
     it has run (< b: it diverged, and later calls skip it). Drive i reads its per-tick inputs from
@@ -63,23 +85,15 @@ def run_batch(a, b, records, tables, which, dest, columns, out, done):
     (indices into LOG_COLUMNS) go to ``out[i, :, dest[j]]`` (``out`` is (B, len(columns), kept) float64).
     """
     for i in numba.prange(records.shape[0]):
-        if done[i] != a:
-            continue
-        scratch = np.empty((CHUNK_TICKS, _N_LOG))
-        table = tables[which[i]]
-        j = a
-        while j < b:
-            m = min(CHUNK_TICKS, b - j)
-            got = run_ticks(m, records[i:i + 1], 0.0, 0.0, 0.0, table[j:j + m], scratch[:m])
-            for r in range(got):
-                k = dest[j + r]
-                if k >= 0:
-                    for c in range(columns.shape[0]):
-                        out[i, c, k] = scratch[r, columns[c]]
-            j += got
-            if got < m:
-                break
-        done[i] = j
+        advance_drive(i, a, b, records, tables, which, dest, columns, out, done, np.empty((CHUNK_TICKS, _N_LOG)))
+
+
+@jit_nogil
+def run_batch_serial(a, b, records, tables, which, dest, columns, out, done):
+    """:func:`run_batch` on the calling thread alone (drive after drive; the GIL released)."""
+    scratch = np.empty((CHUNK_TICKS, _N_LOG))
+    for i in range(records.shape[0]):
+        advance_drive(i, a, b, records, tables, which, dest, columns, out, done, scratch)
 
 
 class BatchLog:
@@ -107,8 +121,12 @@ class BatchLog:
 
 
 def run_drives(records: np.ndarray, tables: np.ndarray, which: np.ndarray, a: int, b: int,
-               log: BatchLog) -> None:
+               log: BatchLog, in_parallel: bool = True) -> None:
     """Run ticks [a, b) of every live drive of ``records`` (see :func:`run_batch`), in place.
+
+    ``in_parallel``: over numba's threads (:func:`run_batch`), or False on the calling thread alone
+    (:func:`run_batch_serial`, for a caller that runs batches side by side on threads of its own); the
+    results are the same.
 
     ``records`` advance as ``Drive.run`` advances its own record; ``log`` collects the kept samples and the
     ticks done. Call it for consecutive ranges (e.g. between plant shifts set on the drives in between).
@@ -121,5 +139,6 @@ def run_drives(records: np.ndarray, tables: np.ndarray, which: np.ndarray, a: in
     if log.values.shape[0] != n_drives or not 0 <= a <= b <= log.n_ticks:
         raise ValueError("log does not match the drives or the tick range")
     if n_drives and b > a:
-        run_batch(a, b, records, np.ascontiguousarray(tables, dtype=np.float64),
+        kernel = run_batch if in_parallel else run_batch_serial
+        kernel(a, b, records, np.ascontiguousarray(tables, dtype=np.float64),
                   np.ascontiguousarray(which, dtype=np.int64), log.dest, log._cols, log.values, log.done)

@@ -199,11 +199,11 @@ def evaluate(sc: Scenario, ts: Mapping[str, object]) -> dict[str, float | None]:
 
 
 def batch_metric_values(scenarios: Sequence[Scenario], values: np.ndarray, columns: Sequence[str],
-                        live: np.ndarray) -> np.ndarray:
+                        live: np.ndarray, in_parallel: bool = True) -> np.ndarray:
     """The compiled half of :func:`evaluate_batch`: (runs, 14) float64, NaN where undefined or not live.
 
-    One compiled call, in parallel over runs, that holds no GIL while it runs; :func:`batch_metrics_from`
-    turns its rows into results.
+    One compiled call that holds no GIL while it runs, in parallel over runs (or, ``in_parallel=False``, on
+    the calling thread alone; the same values); :func:`batch_metrics_from` turns its rows into results.
     """
     n_runs = len(scenarios)
     if values.ndim != 3 or values.shape[:2] != (n_runs, len(columns)) or len(live) != n_runs:
@@ -213,8 +213,9 @@ def batch_metric_values(scenarios: Sequence[Scenario], values: np.ndarray, colum
         signal_rows = np.array([list(columns).index(c) if c in columns else -1 for c in _KERNEL_SIGNALS],
                                np.int64)
         plans = np.stack([window_plan(sc).rows for sc in scenarios])
-        _k().batch_metrics(np.ascontiguousarray(values, dtype=np.float64), signal_rows, plans,
-                           np.asarray(live, dtype=np.bool_), out)
+        kernel = _k().batch_metrics if in_parallel else _k().batch_metrics_serial
+        kernel(np.ascontiguousarray(values, dtype=np.float64), signal_rows, plans, np.asarray(live, dtype=np.bool_),
+               out)
     return out
 
 

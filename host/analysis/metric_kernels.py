@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from firmware_sim._jit import jit, jit_parallel
+from firmware_sim._jit import jit, jit_inline, jit_nogil, jit_parallel
 from host.analysis.metrics import METRIC_KEYS, SPECTRAL_KEYS
 
 PW_BLOCK = 128
@@ -401,6 +401,20 @@ def plan_metrics(t, omega_ref, omega, i_q, T_e, plan, out):
             out[k] = v
 
 
+@jit_inline
+def drive_metrics(i, values, signal_rows, plans, live, out):
+    """:func:`plan_metrics` of drive i of a batch (see :func:`batch_metrics`), if it is live."""
+    if not live[i]:
+        return
+    rows = values[i]
+    t = rows[signal_rows[0]]
+    omega_ref = rows[signal_rows[1]] if signal_rows[1] >= 0 else t
+    omega = rows[signal_rows[2]] if signal_rows[2] >= 0 else t
+    i_q = rows[signal_rows[3]] if signal_rows[3] >= 0 else t
+    T_e = rows[signal_rows[4]] if signal_rows[4] >= 0 else t
+    plan_metrics(t, omega_ref, omega, i_q, T_e, plans[i], out[i])
+
+
 @jit_parallel
 def batch_metrics(values, signal_rows, plans, live, out):
     """:func:`plan_metrics` for every live drive of a batch, in parallel over drives.
@@ -410,12 +424,11 @@ def batch_metrics(values, signal_rows, plans, live, out):
     (drives, windows, PLAN_WIDTH); ``out`` (drives, 14) is written for the drives with ``live[i]`` true.
     """
     for i in numba.prange(values.shape[0]):
-        if not live[i]:
-            continue
-        rows = values[i]
-        t = rows[signal_rows[0]]
-        omega_ref = rows[signal_rows[1]] if signal_rows[1] >= 0 else t
-        omega = rows[signal_rows[2]] if signal_rows[2] >= 0 else t
-        i_q = rows[signal_rows[3]] if signal_rows[3] >= 0 else t
-        T_e = rows[signal_rows[4]] if signal_rows[4] >= 0 else t
-        plan_metrics(t, omega_ref, omega, i_q, T_e, plans[i], out[i])
+        drive_metrics(i, values, signal_rows, plans, live, out)
+
+
+@jit_nogil
+def batch_metrics_serial(values, signal_rows, plans, live, out):
+    """:func:`batch_metrics` on the calling thread alone (the GIL released)."""
+    for i in range(values.shape[0]):
+        drive_metrics(i, values, signal_rows, plans, live, out)

@@ -191,9 +191,10 @@ class Batch:
                     log.done[i] = -1  # not set up: the kernel skips it
             self._logs[id(g)] = log
 
-    def run(self) -> Batch:
-        """Run every group's drives through their segments, then compute their metrics (compiled, in
-        parallel over drives; no GIL held)."""
+    def run(self, in_parallel: bool = True) -> Batch:
+        """Run every group's drives through their segments, then compute their metrics (compiled, no GIL
+        held): in parallel over drives on numba's threads, or with ``in_parallel=False`` on the calling
+        thread alone (host.sweep.engine runs one batch per thread of its own). The results are the same."""
         for g in self._groups:
             records, log = self._records[id(g)], self._logs[id(g)]
             tables = np.stack(g.tables)
@@ -203,10 +204,11 @@ class Batch:
                     shift = mem.plan[s][2]
                     if shift is not None and mem.drive is not None:
                         mem.drive.set_plant_shift(shift)
-                run_drives(records, tables, which, a, b, log)
+                run_drives(records, tables, which, a, b, log, in_parallel)
             g.live = np.array([mem.drive is not None and log.done[i] >= g.n for i, mem in enumerate(g.members)],
                               dtype=bool)
-            g.computed = batch_metric_values([mem.sc for mem in g.members], log.values, log.columns, g.live)
+            g.computed = batch_metric_values([mem.sc for mem in g.members], log.values, log.columns, g.live,
+                                             in_parallel)
         return self
 
     def results(self) -> list[BatchRun]:

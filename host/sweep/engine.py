@@ -1,4 +1,4 @@
-"""Where a sweep's runs execute: this process (on numba threads), or a Dask distributed cluster.
+"""Where a sweep's runs execute: this process (on threads of its own), or a Dask distributed cluster.
 
 Rows are cut into batches of consecutive run indices; a batch is one task (:func:`host.sweep.run.run_rows`).
 Every run is seeded by its own index (host.sweep.space), so the rows do not depend on the number of
@@ -10,6 +10,7 @@ Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
@@ -33,38 +34,30 @@ def batches(n_rows: int, batch_size: int) -> Iterator[range]:
 
 
 def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int = DEFAULT_BATCH_SIZE) -> None:
-    """Run every row in this process, batch after batch; each batch's drives run in parallel on ``jobs``
-    numba threads (the batch kernel's prange).
+    """Run every row in this process, batch after batch, on ``jobs`` lanes: threads that each run whole
+    batches on their own (the compiled ticks and metrics of a batch, one drive after another, with the GIL
+    released), side by side.
 
-    A pipeline of two: while one batch's compiled ticks run on a worker thread (the kernel releases the
-    GIL), this thread sets up the next batch and computes the previous one's metrics, so the Python work
-    per run hides behind the compiled work instead of adding to it. Batches are handed to ``on_batch`` in
-    order. Memory: the tick logs of at most two batches at a time.
+    Meanwhile this thread sets up the next batch and turns finished ones into rows, so that Python work hides
+    behind the compiled work. Lanes never wait for each other: a batch that ends late (its core was lent
+    to this thread's Python a while) delays no other, where one batch spread over all cores by numba's
+    threads would end at its slowest thread's pace every time (on 2 cores: 82 % of them busy instead of
+    92 %, benchmarks/README.md). Batches are handed to ``on_batch`` in order. Memory: the tick logs of at
+    most ``jobs + 1`` batches at a time.
     """
-    import numba
-
     if jobs < 1:
         raise HostError(f"--jobs must be >= 1, got {jobs}")
-    if jobs > numba.config.NUMBA_NUM_THREADS:
-        raise HostError(f"--jobs {jobs}: at most {numba.config.NUMBA_NUM_THREADS} threads here "
-                        "(NUMBA_NUM_THREADS)")
     from host.sweep.batch import SetupCache
 
     cache = SetupCache()  # settings and template drives, made once for the whole sweep
-    # numba's thread count is per calling thread: the worker that launches the kernels sets its own
-    with ThreadPoolExecutor(1, thread_name_prefix="sweep-kernel", initializer=numba.set_num_threads,
-                            initargs=(jobs,)) as pool:
-        running: Future[RowsBatch] | None = None
+    with ThreadPoolExecutor(jobs, thread_name_prefix="sweep-kernel") as lanes:
+        in_flight: deque[Future[RowsBatch]] = deque()
         for b in batches(spec.n_rows, batch_size):
-            nxt = RowsBatch(spec, b, cache)  # overlaps the running batch's ticks
-            if running is not None:
-                done = running.result()
-                running = pool.submit(nxt.run)
-                on_batch(done.rows())  # overlaps the next batch's ticks
-            else:
-                running = pool.submit(nxt.run)
-        if running is not None:
-            on_batch(running.result().rows())
+            in_flight.append(lanes.submit(RowsBatch(spec, b, cache).run, False))
+            while len(in_flight) > jobs or (in_flight and in_flight[0].done()):
+                on_batch(in_flight.popleft().result().rows())
+        while in_flight:
+            on_batch(in_flight.popleft().result().rows())
 
 
 def run_dask(spec: SweepSpec, on_batch: OnBatch, scheduler: str, batch_size: int = DEFAULT_BATCH_SIZE) -> None:

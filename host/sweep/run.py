@@ -151,9 +151,10 @@ class RowsBatch:
                 items.append((sc, controller, overrides))
         self._batch = Batch(items, cache)
 
-    def run(self) -> RowsBatch:
-        """Run the batch's drives (compiled)."""
-        self._batch.run()
+    def run(self, in_parallel: bool = True) -> RowsBatch:
+        """Run the batch's drives (compiled; on numba's threads, or on the calling thread alone:
+        :meth:`host.sweep.batch.Batch.run`)."""
+        self._batch.run(in_parallel)
         return self
 
     def rows(self) -> list[dict[str, Any]]:

@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=1000, help="plants per case (default 1000)")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "robustness")
-    ap.add_argument("--jobs", type=int, default=2, help="numba threads")
+    ap.add_argument("--jobs", type=int, default=2, help="lanes (threads that each run whole batches)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     given = argv if argv is not None else sys.argv[1:]
