@@ -8,11 +8,11 @@ import pytest
 
 from firmware_sim.control.presets import PTASMSC_V1, PTASMSC_V2, PTSMC
 from firmware_sim.control.smc import (
+    TANH_IS_ONE_F32,
+    TANH_IS_ONE_F64,
     SmcPars,
     paper_table_gains,
     power_term,
-    TANH_IS_ONE_F32,
-    TANH_IS_ONE_F64,
     predefined_time_gains,
     saturating_tanh,
     smc_speed_step,

@@ -42,7 +42,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    "value the paper claims for the scenario's metrics)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/sweep/<scenario>)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help=f"lanes: threads that each run whole batches, side by side (default 1; {os.cpu_count()} cores here)")
+                   help=f"lanes: threads that each run whole batches side by side (default 1; {os.cpu_count()} cores "
+                   "here)")
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="N",
                    help=f"runs per task (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
