@@ -39,17 +39,15 @@ from firmware_sim.mcu.layout import (
     FAULT_OVER_CURRENT,
     FAULT_OVER_SPEED,
     FAULT_PLANT_DIVERGED,
-    PLANT_EXACT,
 )
 from firmware_sim.mcu.rng import next_normal
 from firmware_sim.mcu.sensors import adc_sample, encoder_count, encoder_speed
 from firmware_sim.plant.inverter import INVERTER_SWITCHING, switching_advance_cs
 from firmware_sim.plant.model import (
-    exact_constants,
     exact_natural_frequency,
     exact_plant_terms,
     plant_integrate_pre,
-    plant_steps,
+    step_plan,
 )
 
 
@@ -217,13 +215,12 @@ def run_ticks(n, drive_arr, omega_ref0, omega_ref_rate, load_nm, inputs, log):
     two_pi = 2.0 * np.pi
     segments = np.empty((7, 3))  # switching inverter: the period's constant-voltage intervals
     edges = np.empty(8)  # and its switching instants
-    # the average inverter's plant step: pp is constant within a call (only pp.load_base changes, per tick)
+    # pp is constant within a call (only pp.load_base changes, per tick): the plant step's plan once, for the
+    # average inverter's whole tick and (w_n, terms) for the switching inverter's intervals
     v_limit = pp.v_dc / np.sqrt(3.0)
-    n_steps = plant_steps(pp, pp.T_s, int(pp.substeps))
-    h = pp.T_s / n_steps
-    c_exact = exact_constants(pp, h) if pp.integrator == PLANT_EXACT else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    w_n = exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L)  # the switching inverter's intervals
+    w_n = exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L)
     terms = exact_plant_terms(pp)
+    n_steps, h, c_exact = step_plan(pp.integrator, pp.T_s, int(pp.substeps), w_n, terms)
     pp.load_base = load_nm
     for j in range(n):
         if tabled:

@@ -272,30 +272,34 @@ def plant_integrate(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e):
 def plant_integrate_terms(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, cos_e, sin_e, w_n, terms):
     """:func:`plant_integrate` given the terms that depend only on pp: w_n = :func:`exact_natural_frequency`
     and ``terms = exact_plant_terms(pp)`` (the switching inverter's intervals of one call share them)."""
-    if pp.integrator == PLANT_EXACT:  # as plant_steps and exact_constants
+    n, h, c = step_plan(pp.integrator, T_s, n, w_n, terms)
+    plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e)
+
+
+@jit_inline
+def step_plan(integrator, T_s, n, w_n, terms):
+    """How :func:`plant_integrate` integrates over T_s (s) when asked for n steps: (steps, h = T_s/steps (s),
+    the exact step's constants :func:`exact_constants_at` (zeros for RK4)). The exact integrator takes at
+    least :func:`exact_substeps_at` steps. w_n = :func:`exact_natural_frequency`, ``terms`` =
+    :func:`exact_plant_terms` of the plant. The one rule for the tick and the switching inverter's intervals."""
+    if integrator == PLANT_EXACT:
         n = max(n, exact_substeps_at(T_s, w_n))
         h = T_s / n
-        c = exact_constants_at(terms, h)
-    else:
-        h = T_s / n
-        c = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e)
+        return n, h, exact_constants_at(terms, h)
+    return n, T_s / n, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @jit
 def plant_steps(pp, T_s, n):
-    """Steps :func:`plant_integrate` takes over T_s (s) when asked for n: with the exact integrator at least
-    :func:`exact_substeps`."""
-    if pp.integrator == PLANT_EXACT:
-        n = max(n, exact_substeps(T_s, pp.n_p, pp.psi_f, pp.J, pp.L))
-    return n
+    """Steps :func:`plant_integrate` takes over T_s (s) when asked for n (:func:`step_plan`)."""
+    return step_plan(pp.integrator, T_s, n, exact_natural_frequency(pp.n_p, pp.psi_f, pp.J, pp.L),
+                     exact_plant_terms(pp))[0]
 
 
 @jit_inline
 def plant_integrate_pre(ps, pp, v_alpha, v_beta, pwm_on, T_s, n, h, c, cos_e, sin_e):
-    """:func:`plant_integrate` given its step count n = :func:`plant_steps`, h = T_s/n and, for the exact
-    integrator, ``c = exact_constants(pp, h)``: the tick computes them once per call (pp is constant
-    within one)."""
+    """:func:`plant_integrate` given its plan (n, h, c) = :func:`step_plan`: the tick computes it once per call
+    (pp is constant within one)."""
     if not pwm_on:
         ps.i_d = 0.0
         ps.i_q = 0.0

@@ -111,7 +111,7 @@ def run_sweep(scenario_path: Path, controllers: Sequence[str], space: Space, out
             engine = f"Dask scheduler {scheduler}, batches of {batch_size}"
         else:
             run_local(spec, on_batch, jobs, batch_size)
-            engine = f"this process, {jobs} thread{'s' if jobs > 1 else ''}, batches of {batch_size}"
+            engine = f"this process, {jobs} lane{'s' if jobs > 1 else ''}, batches of {batch_size}"
     finally:
         if bar is not None:
             bar.close()
