@@ -19,7 +19,8 @@ from host.errors import HostError
 from host.sweep.run import RowsBatch, SweepSpec, run_rows
 
 DEFAULT_BATCH_SIZE = 16
-"""Runs per batch (task) unless told: 8 per thread on 2 cores, enough to spread the per-batch set-up."""
+"""Runs per batch (task) unless told: enough to spread the per-batch set-up, few enough that the last batches of
+a sweep leave no lane idle for long (a batch of 16 Case 2 runs is ~25 ms of one core)."""
 
 Rows = list[dict[str, Any]]
 OnBatch = Callable[[Rows], None]
