@@ -83,7 +83,7 @@ def main() -> None:
         print(json.dumps(figures))
         return
     print(f"Case 2 sweep: {figures['runs']} runs x 0.6 s in {wall:.2f} s wall, {cpu:.2f} s CPU "
-          f"({args.jobs} threads, batches of {args.batch_size})")
+          f"({args.jobs} lanes, batches of {args.batch_size})")
     print(f"  aggregate: {aggregate:.0f} drive-s/s (wall); {figures['drive_s_per_cpu_s']:.0f} drive-s per CPU-s "
           f"({figures['cpu_ms_per_run']:.2f} ms CPU per run)")
     if single is not None:
