@@ -1,5 +1,7 @@
 """Many drives per compiled call: :func:`run_ticks` of firmware_sim.mcu.tick over an array of drive records,
-in parallel over cores (numba ``prange``), logging only what the caller asks for.
+in parallel over cores (numba ``prange``, :func:`run_batch`) or drive after drive on the calling thread
+(:func:`run_batch_serial`, for callers that run several batches side by side on threads of their own: the
+sweep's lanes, host.sweep.engine), logging only what the caller asks for.
 
 Layout: an array of records, one element of ``layout.drive_record_dtype`` per drive (the record a single
 ``Drive`` owns; ``Drive.copy(into=records[i:i + 1])`` puts a drive there), not a structure of arrays over
@@ -23,7 +25,8 @@ chunking (``run_ticks`` keeps no state outside the record), so the kept samples 
 Drives do not share anything (each record has its own noise generator), so threads never race and each
 drive's result does not depend on the batch it runs in or on the number of threads. The kernel releases
 the GIL (``nogil``): a caller may prepare the next batch in Python while one runs (host.sweep.engine).
-Compiled with the project's options (firmware_sim._jit) plus ``parallel`` and ``nogil``, cached in the
+Compiled with the project's options (firmware_sim._jit) plus ``parallel`` and ``nogil`` (the serial twin:
+``nogil``; both call the one inlined :func:`advance_drive`, so they give the same bits), cached in the
 project's versioned cache folder (a change of any firmware_sim source, tick.py included, starts a new
 folder, so a cached batch kernel never runs an old tick). The thread count is numba's
 (``numba.set_num_threads``, per calling thread).
