@@ -256,3 +256,26 @@ def test_sweep_without_scheduler_does_not_import_dask(short, tmp_path):
             f"'--no-figures', '--out', {str(tmp_path / 'sw')!r}]); "
             "assert rc == 0; assert 'dask' not in sys.modules and 'distributed' not in sys.modules, 'dask imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_rows_csv_is_in_run_order_whatever_order_rows_arrive_in(tmp_path):
+    from host.sweep.results import RowWriter, columns
+
+    cols = columns(("J",))
+    texts = []
+    for name, arrival in (("in-order", [0, 1, 2, 3]), ("out-of-order", [2, 3, 0, 1])):
+        out = tmp_path / name
+        out.mkdir()
+        writer = RowWriter(out, cols)
+        for pair in (arrival[:2], arrival[2:]):
+            writer.add([{"run": k, "controller": "pi", "plant": k, "J": 0.5 + k / 10, "noise_seed": 7 * k,
+                         "status": "ok", "fault": "", "error": ""} for k in pair])
+            assert (out / "rows.partial.csv").exists() and not (out / "rows.csv").exists()
+        rows = writer.finish()
+        assert [r["run"] for r in rows] == [0, 1, 2, 3]
+        assert not (out / "rows.partial.csv").exists()
+        back = read_rows(out / "rows.csv")
+        assert [r["run"] for r in back] == [0, 1, 2, 3] and [r["J"] for r in back] == [0.5, 0.6, 0.7, 0.8]
+        assert back[3]["noise_seed"] == 21 and back[0]["iae"] is None
+        texts.append((out / "rows.csv").read_bytes())
+    assert texts[0] == texts[1]  # the renamed partial file is the file a rewrite in order gives

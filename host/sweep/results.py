@@ -44,7 +44,9 @@ def _text(value: object) -> str:
 
 class RowWriter:
     """Appends rows to ``rows.partial.csv`` as they arrive (nothing lost if the sweep stops), then writes
-    ``rows.csv`` sorted by run on :meth:`finish`."""
+    ``rows.csv`` sorted by run on :meth:`finish`: if the rows came in run order (the local engine's
+    batches do), the partial file already is that file and is renamed; otherwise (a Dask cluster returns
+    batches as they finish) it is written again in order."""
 
     def __init__(self, out: Path, cols: Sequence[str]) -> None:
         self.cols = tuple(cols)
@@ -54,11 +56,16 @@ class RowWriter:
         self._w = csv.writer(self._fh)
         self._w.writerow(self.cols)
         self.rows: dict[int, tuple[Any, ...]] = {}
+        self._last_run = -1
+        self._in_order = True
 
     def add(self, rows: Iterable[Mapping[str, Any]]) -> None:
         for row in rows:
             values = tuple(row.get(c) for c in self.cols)
-            self.rows[int(row["run"])] = values
+            run = int(row["run"])
+            self._in_order = self._in_order and run > self._last_run
+            self._last_run = max(self._last_run, run)
+            self.rows[run] = values
             self._w.writerow([_text(v) for v in values])
         self._fh.flush()
 
@@ -66,11 +73,14 @@ class RowWriter:
         """Write rows.csv in run order, remove the partial file; returns the rows as dicts."""
         self._fh.close()
         ordered = [self.rows[k] for k in sorted(self.rows)]
-        with self.final.open("w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(self.cols)
-            w.writerows([_text(v) for v in values] for values in ordered)
-        self.partial.unlink()
+        if self._in_order:  # the partial file holds exactly these lines in this order
+            self.partial.replace(self.final)
+        else:
+            with self.final.open("w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(self.cols)
+                w.writerows([_text(v) for v in values] for values in ordered)
+            self.partial.unlink()
         return [dict(zip(self.cols, values, strict=True)) for values in ordered]
 
 
