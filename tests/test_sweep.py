@@ -78,6 +78,8 @@ def _usage_error(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
     ("--grid=foo=1,2", ["'foo'", "allowed keys", "current_limit_a"]),
     ("--runs=0", ["--runs"]),
     ("--spec=foo<=1", ["--spec", "overshoot_pct"]),
+    ("--jobs=0", ["--jobs", ">= 1"]),
+    ("--jobs=4097", ["--jobs 4097", "lanes here", "one per core"]),
 ])
 def test_bad_input_is_a_usage_error_naming_the_key(capsys, short, option, needles):
     err = _usage_error(capsys, str(short), option, "--no-progress", "--no-figures", "--out", "/nonexistent/x")
@@ -279,3 +281,18 @@ def test_rows_csv_is_in_run_order_whatever_order_rows_arrive_in(tmp_path):
         assert back[3]["noise_seed"] == 21 and back[0]["iae"] is None
         texts.append((out / "rows.csv").read_bytes())
     assert texts[0] == texts[1]  # the renamed partial file is the file a rewrite in order gives
+
+
+def test_lanes_are_at_most_the_usable_cores(monkeypatch):
+    import os
+
+    from host.sweep import engine
+
+    assert 1 <= engine.usable_cores() <= (os.cpu_count() or 1)
+    monkeypatch.setattr(engine, "usable_cores", lambda: 2)
+    engine.check_jobs(1)
+    engine.check_jobs(2)
+    with pytest.raises(HostError, match="--jobs 3: at most 2 lanes here"):
+        engine.check_jobs(3)
+    with pytest.raises(HostError, match="--jobs must be >= 1, got 0"):
+        engine.run_local(None, lambda rows: None, jobs=0)  # checked before anything runs

@@ -11,7 +11,7 @@ from pathlib import Path
 from firmware_sim.config import CONTROLLER_NAMES
 from host.errors import HostError
 from host.sweep import run_sweep
-from host.sweep.engine import DEFAULT_BATCH_SIZE
+from host.sweep.engine import DEFAULT_BATCH_SIZE, check_jobs
 from host.sweep.results import parse_spec
 from host.sweep.space import DISTRIBUTIONS, KEYS, Space
 
@@ -60,6 +60,8 @@ def _do_sweep(args: argparse.Namespace) -> int:
         limits = parse_spec(args.spec)
         if args.jobs < 1:
             raise HostError(f"--jobs must be >= 1, got {args.jobs}")
+        if args.scheduler is None:  # lanes of this process: one per core at most
+            check_jobs(args.jobs)
         if args.batch_size < 1:
             raise HostError(f"--batch-size must be >= 1, got {args.batch_size}")
     except HostError as exc:

@@ -10,6 +10,7 @@ Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'
 
 from __future__ import annotations
 
+import os
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -24,6 +25,24 @@ a sweep leave no lane idle for long (a batch of 16 Case 2 runs is ~25 ms of one 
 
 Rows = list[dict[str, Any]]
 OnBatch = Callable[[Rows], None]
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS tells it, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def check_jobs(jobs: int) -> None:
+    """HostError unless 1 <= jobs <= the usable cores: a lane per core at most (more would only hold more
+    batches in memory and time-share the cores)."""
+    if jobs < 1:
+        raise HostError(f"--jobs must be >= 1, got {jobs}")
+    cores = usable_cores()
+    if jobs > cores:
+        raise HostError(f"--jobs {jobs}: at most {cores} lanes here, one per core this process may use")
 
 
 def batches(n_rows: int, batch_size: int) -> Iterator[range]:
@@ -46,8 +65,7 @@ def run_local(spec: SweepSpec, on_batch: OnBatch, jobs: int = 1, batch_size: int
     92 %, benchmarks/README.md). Batches are handed to ``on_batch`` in order. Memory: the tick logs of at
     most ``jobs + 1`` batches at a time.
     """
-    if jobs < 1:
-        raise HostError(f"--jobs must be >= 1, got {jobs}")
+    check_jobs(jobs)
     from host.sweep.batch import SetupCache
 
     cache = SetupCache()  # settings and template drives, made once for the whole sweep
