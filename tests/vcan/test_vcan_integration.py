@@ -214,9 +214,10 @@ class RunJob:
 
     Scheduling for the VM's two slow CPUs: the embedded run's process starts with the drives;
     ``pmsm-host`` starts as soon as its drive is ready; once it is on the bus (its imports done, the run
-    under way: lockstep keeps about one CPU busy) the processes needed later start: cantools' decoder
-    and, on lanes of their own, the replay and realtime drives. The run's drive stays up for the
-    stall tests.
+    under way: lockstep keeps about one CPU busy) cantools' decoder starts, and once the host has
+    finished, on lanes of their own, the replay and realtime drives (not earlier: their imports would
+    starve the lockstep pair past the drive's 1 s wall-time stall window). The run's drive stays up for
+    the stall tests.
     """
 
     def __init__(self, pool: DrivePool, registry: ProcRegistry, work: Path) -> None:
@@ -273,15 +274,18 @@ class RunJob:
                     PYTHON, "-m", "cantools", "decode", "-m", hex(LOG_FRAME_ID_MASK), REPO / "dbc" / "drive.dbc"],
                     self.work,
                     stdin=subprocess.PIPE))
-                if self.pool.lanes.separate:
-                    self.pool.start("replay")
-                    self.pool.start("watchdog")
             host_rc = host.wait(timeout=RUN_TIMEOUT_S)
         finally:
             if host.running():
                 host.stop(signal.SIGTERM)
             time.sleep(0.2)
             capture.stop()
+            # Only now the drives needed later: started while the vcan host ran, their imports (the realtime
+            # one at nice -10) could hold both VM CPUs for more than the run's drive's 1 s wall-time stall
+            # window, and the drive tripped on CommandTimeout before the first SYNC (seen with a warm cache).
+            if self.pool.lanes.separate:
+                self.pool.start("replay")
+                self.pool.start("watchdog")
         record("pmsm-host run (vcan): the whole process", host.elapsed())
         emb_rc = self.embedded.wait(timeout=RUN_TIMEOUT_S)
         record("pmsm-host run (embedded default): the whole process", self.embedded.elapsed())

@@ -407,7 +407,7 @@ class DrivePool:
     """The suite's drives by role.
 
     ``run`` (lockstep, vcan0, node 1: the scenario run, then the stall tests) starts at once; the
-    others when asked (the vcan run starts them once its host is on the bus, if they have lanes of
+    others when asked (the vcan run starts them once its host has finished, if they have lanes of
     their own): ``replay``, a fresh lockstep drive at node 1 for canplayer (on a shared vcan0 only
     after the run's drive has gone: the E2E CRC covers the frame id, so the replay cannot move to
     another node), and ``watchdog``, realtime at node 2 for the cansend bring-up and the watchdog.
