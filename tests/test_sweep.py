@@ -286,10 +286,11 @@ def test_rows_csv_is_in_run_order_whatever_order_rows_arrive_in(tmp_path):
 def test_lanes_are_at_most_the_usable_cores(monkeypatch):
     import os
 
+    from host.report import runner
     from host.sweep import engine
 
-    assert 1 <= engine.usable_cores() <= (os.cpu_count() or 1)
-    monkeypatch.setattr(engine, "usable_cores", lambda: 2)
+    assert 1 <= runner.usable_cores() <= (os.cpu_count() or 1)
+    monkeypatch.setattr(runner, "usable_cores", lambda: 2)
     engine.check_jobs(1)
     engine.check_jobs(2)
     with pytest.raises(HostError, match="--jobs 3: at most 2 lanes here"):

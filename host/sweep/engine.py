@@ -10,7 +10,6 @@ Dask is imported only by :func:`run_dask` (``pip install 'pmsm-drive-emu[sweep]'
 
 from __future__ import annotations
 
-import os
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -27,17 +26,11 @@ Rows = list[dict[str, Any]]
 OnBatch = Callable[[Rows], None]
 
 
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity where the OS tells it, else the machine's count)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def check_jobs(jobs: int) -> None:
     """HostError unless 1 <= jobs <= the usable cores: a lane per core at most (more would only hold more
     batches in memory and time-share the cores)."""
+    from host.report.runner import usable_cores  # repro's; imported here, not at `pmsm-host --help`
+
     if jobs < 1:
         raise HostError(f"--jobs must be >= 1, got {jobs}")
     cores = usable_cores()
